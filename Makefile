@@ -1,0 +1,32 @@
+# The two commands a newcomer needs:  make demo   and   make test
+# Everything sets itself up first (tools/setup.sh is idempotent: seconds when nothing changed).
+VENV ?= .venv
+PY := $(VENV)/bin/python
+export OMP_WAIT_POLICY ?= PASSIVE
+export PYTHONUNBUFFERED = 1
+
+.PHONY: setup test test-all demo bench colcon clean
+
+setup:
+	@bash tools/setup.sh
+
+test: setup
+	$(PY) -m pytest tests -m "not slow"
+
+test-all: setup
+	$(PY) -m pytest tests
+
+demo: setup
+	$(VENV)/bin/sculpt-demo $(DEMO_ARGS)
+
+bench: setup
+	$(VENV)/bin/sculpt-bench-codec
+	$(VENV)/bin/sculpt-bench-fusion
+	$(VENV)/bin/sculpt-bench-policy
+
+# Build the workspace with colcon into build/ install/ log/ (the layout `ros2 run` uses).
+colcon: setup
+	. $(VENV)/bin/activate && AMENT_PREFIX_PATH=$$VIRTUAL_ENV CMAKE_PREFIX_PATH=$$VIRTUAL_ENV colcon build
+
+clean:
+	rm -rf build install log src/sculpt_msgs/build

@@ -1,0 +1,1 @@
+"""The one place where sculpt_msgs / sensor_msgs messages meet numpy."""

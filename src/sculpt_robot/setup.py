@@ -1,0 +1,28 @@
+from setuptools import find_packages, setup
+
+package_name = "sculpt_robot"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="SculptDiff cell developers",
+    maintainer_email="sculptdiff-cell@example.org",
+    description=open("package.xml").read().split("<description>")[1].split("</description>")[0],
+    license="MIT",
+    entry_points={
+        "console_scripts": [
+            "fake_hardware = sculpt_robot.fake_hardware_node:main",
+            "gripper_driver = sculpt_robot.gripper_driver_node:main",
+            "sculpt_loop = sculpt_robot.sculpt_loop_node:main",
+            "sculpt-gen-demos = sculpt_robot.demos:main",
+            "sculpt-render = sculpt_robot.render:main",
+        ],
+    },
+)

@@ -1,0 +1,51 @@
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+from ros_harness import NodeProcess, RosClient, next_domain_id, ros_environment  # noqa: E402
+
+
+@pytest.fixture
+def ros_domain(tmp_path):
+    """(domain_id, env) for this test's processes; ROS logs go under tmp_path."""
+    domain = next_domain_id()
+    log_dir = tmp_path / "ros_log"
+    log_dir.mkdir()
+    return domain, ros_environment(domain, log_dir)
+
+
+@pytest.fixture
+def launch(ros_domain, tmp_path, request):
+    """launch(argv) -> NodeProcess on this test's domain; all are stopped with SIGINT after."""
+    _, env = ros_domain
+    procs: list[NodeProcess] = []
+
+    def _launch(argv, extra_env=None, name=None):
+        log = tmp_path / f"{name or Path(argv[0]).name}-{len(procs)}.log"
+        proc = NodeProcess([str(a) for a in argv], {**env, **(extra_env or {})}, log)
+        procs.append(proc)
+        return proc
+
+    yield _launch
+    failed = request.node.rep_call.failed if hasattr(request.node, "rep_call") else False
+    for proc in procs:
+        proc.stop()
+        if failed:
+            print(f"----- output of {' '.join(proc.argv)} -----\n{proc.output()[-4000:]}")
+
+
+@pytest.fixture
+def ros_client(ros_domain):
+    domain, _ = ros_domain
+    client = RosClient(domain)
+    yield client
+    client.close()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    rep = outcome.get_result()
+    setattr(item, "rep_" + rep.when, rep)

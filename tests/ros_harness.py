@@ -1,0 +1,147 @@
+"""Test harness: real ROS 2 processes on an isolated DDS domain, and an in-test client node.
+
+Each test gets its own ROS_DOMAIN_ID, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and ROS_LOG_DIR, so
+tests never hear each other or other machines. Node processes are stopped with SIGINT (then
+SIGKILL after a grace period) and their output is kept for the failure report.
+"""
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import rclpy
+from rclpy.action import ActionClient
+from rclpy.executors import SingleThreadedExecutor
+
+REPO = Path(__file__).resolve().parents[1]
+VENV_BIN = Path(sys.executable).parent
+_domain_counter = itertools.count()
+
+
+def next_domain_id() -> int:
+    # Domains 1..100 (above 101 the default DDS ports clash with ephemeral ports on Linux).
+    return 1 + (os.getpid() * 7 + next(_domain_counter)) % 100
+
+
+def ros_environment(domain_id: int, log_dir: Path) -> dict[str, str]:
+    env = dict(os.environ)
+    env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               ROS_LOG_DIR=str(log_dir), PYTHONUNBUFFERED="1", OMP_NUM_THREADS="1",
+               OMP_WAIT_POLICY="PASSIVE", RCUTILS_COLORIZED_OUTPUT="0")
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    return env
+
+
+class NodeProcess:
+    """One node (or any command) in its own process."""
+
+    def __init__(self, argv: list[str], env: dict[str, str], log_path: Path):
+        self.argv = argv
+        self.log_path = log_path
+        self._log = open(log_path, "wb")
+        self.proc = subprocess.Popen(argv, env=env, stdout=self._log, stderr=subprocess.STDOUT,
+                                     start_new_session=True)
+
+    def output(self) -> str:
+        self._log.flush()
+        return self.log_path.read_text(errors="replace")
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self, grace: float = 10.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(grace)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
+        self._log.close()
+        return self.proc.returncode
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            self.proc.wait()
+
+
+def node_command(executable: str, *args: str, params: Path | str | None = None,
+                 ros_args: list[str] | None = None) -> list[str]:
+    """Command line for a console script installed in the venv, with ROS arguments."""
+    argv = [str(VENV_BIN / executable), *args]
+    extra = list(ros_args or [])
+    if params:
+        extra += ["--params-file", str(params)]
+    if extra:
+        argv += ["--ros-args", *extra]
+    return argv
+
+
+class RosClient:
+    """An rclpy node in the test process on the test's domain, spun by a background thread."""
+
+    def __init__(self, domain_id: int, name: str = "test_client"):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception:
+            pass
+
+    @staticmethod
+    def wait_future(future, timeout: float):
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(timeout):
+            raise TimeoutError(f"no answer within {timeout} s")
+        return future.result()
+
+    def service(self, srv_type, name: str, timeout: float = 30.0):
+        client = self.node.create_client(srv_type, name)
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise TimeoutError(f"service {name} did not appear within {timeout} s")
+        return client
+
+    def call(self, client, request, timeout: float = 30.0):
+        return self.wait_future(client.call_async(request), timeout)
+
+    def action(self, action_type, name: str, timeout: float = 30.0) -> ActionClient:
+        client = ActionClient(self.node, action_type, name)
+        if not client.wait_for_server(timeout_sec=timeout):
+            raise TimeoutError(f"action {name} did not appear within {timeout} s")
+        return client
+
+    def run_action(self, client: ActionClient, goal, timeout: float = 60.0, feedback=None):
+        """Send a goal and wait for its result; returns (goal_handle, result_response)."""
+        handle = self.wait_future(client.send_goal_async(goal, feedback_callback=feedback), 30.0)
+        if not handle.accepted:
+            return handle, None
+        return handle, self.wait_future(handle.get_result_async(), timeout)
+
+    def wait_for(self, predicate, timeout: float, what: str) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return
+            time.sleep(0.05)
+        raise TimeoutError(f"{what} not within {timeout} s")
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        self._thread.join(timeout=5.0)
