@@ -1,0 +1,195 @@
+"""Virtual RealSense D415s: render the cell into organised, realsense-layout point clouds.
+
+Each camera ray-casts the analytic parts of the scene (floor, stage box, gripper fingers as
+boxes) and z-buffers the clay's surface samples (splatted over 3x3 pixels so the sampled
+surface is closed). Depth noise grows with the square of the range, as for an active-stereo
+camera, and surfaces seen at grazing angles give no depth. Output per camera: 640x480 points in
+the camera's optical frame (NaN where there is no depth) and rgb, ready for arrays_to_cloud.
+
+It lives in perception because it is the camera model; the simulated cell (sculpt_robot) renders
+its clay through it, and perception's tests and benchmark render synthetic scenes with it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .transforms import transform_from_config
+
+FLOOR_COLOUR = np.array([120, 95, 70], np.float32)     # wooden table
+BACKGROUND_Z = 0.0
+
+
+@dataclass
+class CameraModel:
+    width: int = 640
+    height: int = 480
+    fx: float = 615.0
+    fy: float = 615.0
+    cx: float = 320.0
+    cy: float = 240.0
+    min_range: float = 0.16
+    max_range: float = 3.0
+    noise_at_1m: float = 0.002
+    grazing_dropout_deg: float = 75.0
+
+
+@dataclass
+class Box:
+    """An oriented box: centre, half sizes, yaw about z, colour."""
+
+    centre: np.ndarray
+    half: np.ndarray
+    yaw: float
+    colour: np.ndarray
+
+
+class VirtualCamera:
+    def __init__(self, name: str, frame_id: str, base_from_camera: np.ndarray,
+                 model: CameraModel):
+        self.name, self.frame_id = name, frame_id
+        self.base_from_camera = base_from_camera
+        self.camera_from_base = np.linalg.inv(base_from_camera)
+        self.model = m = model
+        u, v = np.meshgrid(np.arange(m.width), np.arange(m.height))
+        rays = np.stack([(u - m.cx) / m.fx, (v - m.cy) / m.fy, np.ones_like(u, float)], -1)
+        self.rays_cam = rays.reshape(-1, 3)                       # z-depth 1 per ray
+        self.rays_base = self.rays_cam @ base_from_camera[:3, :3].T
+        self.origin = base_from_camera[:3, 3]
+
+    # --- analytic surfaces: depth (along the optical axis), normal, colour per ray -------
+    def _floor(self, depth, normal, colour):
+        dz = self.rays_base[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (BACKGROUND_Z - self.origin[2]) / dz
+        hit = (t > 0) & (t < depth)
+        depth[hit] = t[hit]
+        normal[hit] = (0, 0, 1)
+        colour[hit] = FLOOR_COLOUR
+
+    def _box(self, box: Box, depth, normal, colour):
+        c, s = np.cos(box.yaw), np.sin(box.yaw)
+        rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])     # base <- box
+        o = (self.origin - box.centre) @ rot
+        d = self.rays_base @ rot
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t1 = (-box.half - o) / d
+            t2 = (box.half - o) / d
+        tmin = np.minimum(t1, t2)
+        tmax = np.maximum(t1, t2)
+        t_near = np.nanmax(tmin, axis=1)
+        t_far = np.nanmin(tmax, axis=1)
+        hit = (t_near <= t_far) & (t_near > 0) & (t_near < depth)
+        if not hit.any():
+            return
+        axis = np.nanargmax(tmin[hit], axis=1)
+        local_n = np.zeros((hit.sum(), 3))
+        local_n[np.arange(len(axis)), axis] = -np.sign(d[hit][np.arange(len(axis)), axis])
+        depth[hit] = t_near[hit]
+        normal[hit] = local_n @ rot.T
+        colour[hit] = box.colour
+
+    def _splat(self, points, normals, point_colour, depth, normal, colour):
+        """Z-buffer surface samples into the image, each over 3x3 pixels."""
+        m = self.model
+        p = points @ self.camera_from_base[:3, :3].T + self.camera_from_base[:3, 3]
+        front = p[:, 2] > m.min_range
+        p, nb = p[front], normals[front]
+        u = np.round(p[:, 0] / p[:, 2] * m.fx + m.cx).astype(np.int64)
+        v = np.round(p[:, 1] / p[:, 2] * m.fy + m.cy).astype(np.int64)
+        z = p[:, 2]
+        us = (u[:, None] + np.array([-1, 0, 1, -1, 0, 1, -1, 0, 1])).ravel()
+        vs = (v[:, None] + np.array([-1, -1, -1, 0, 0, 0, 1, 1, 1])).ravel()
+        zs = np.repeat(z, 9)
+        src = np.repeat(np.arange(len(z)), 9)
+        ok = (us >= 0) & (us < m.width) & (vs >= 0) & (vs < m.height)
+        pix = vs[ok] * m.width + us[ok]
+        zs, src = zs[ok], src[ok]
+        order = np.lexsort((zs, pix))
+        pix, zs, src = pix[order], zs[order], src[order]
+        first = np.ones(len(pix), bool)
+        first[1:] = pix[1:] != pix[:-1]
+        pix, zs, src = pix[first], zs[first], src[first]
+        nearer = zs < depth[pix]
+        pix, zs, src = pix[nearer], zs[nearer], src[nearer]
+        depth[pix] = zs
+        normal[pix] = nb[src]
+        colour[pix] = point_colour
+
+    def render(self, boxes: list[Box], clay_points=None, clay_normals=None,
+               clay_colour=None, rng: np.random.Generator | None = None):
+        """(xyz (H*W, 3) float32 in the optical frame with NaN holes, rgb (H*W, 3) uint8)."""
+        m = self.model
+        rng = rng or np.random.default_rng()
+        n = m.width * m.height
+        depth = np.full(n, np.inf)
+        normal = np.zeros((n, 3))
+        colour = np.zeros((n, 3), np.float32)
+        self._floor(depth, normal, colour)
+        for box in boxes:
+            self._box(box, depth, normal, colour)
+        if clay_points is not None and len(clay_points):
+            self._splat(clay_points, clay_normals, clay_colour, depth, normal, colour)
+        valid = np.isfinite(depth) & (depth > m.min_range) & (depth < m.max_range)
+        # Grazing angles: no depth where the surface turns away from the ray.
+        ray_dir = self.rays_base / np.linalg.norm(self.rays_base, axis=1, keepdims=True)
+        cos_incidence = -(ray_dir * normal).sum(axis=1)
+        valid &= cos_incidence > np.cos(np.radians(m.grazing_dropout_deg))
+        noisy = depth + rng.normal(0, 1, n) * m.noise_at_1m * depth ** 2
+        xyz = (self.rays_cam * noisy[:, None]).astype(np.float32)
+        xyz[~valid] = np.nan
+        shade = 0.75 + 0.25 * np.clip(cos_incidence, 0, 1)
+        rgb = np.clip(colour * shade[:, None] + rng.normal(0, 4, (n, 3)), 0, 255)
+        rgb = rgb.astype(np.uint8)
+        rgb[~valid] = 0
+        return xyz, rgb
+
+
+def cameras_from_cell(cell_raw: dict) -> list[VirtualCamera]:
+    model = CameraModel(**cell_raw.get("camera_model", {}))
+    return [VirtualCamera(c["name"], c["frame_id"], transform_from_config(c["extrinsics"]),
+                          model) for c in cell_raw["cameras"]]
+
+
+def stage_box(cell_raw: dict) -> Box:
+    st = cell_raw["stage"]
+    top = float(st["top_z"])
+    return Box(centre=np.array([*st["centre"], top / 2]),
+               half=np.array([*st["half_size"], top / 2]), yaw=0.0,
+               colour=np.array(st.get("colour", [150, 150, 155]), np.float32))
+
+
+def finger_boxes(cell_raw: dict, grasp, opening: float) -> list[Box]:
+    """The two fingers at a grasp pose with the given fingertip distance (for occlusion)."""
+    g = cell_raw["gripper"]
+    x, y, z, yaw = grasp[:4]
+    axis = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    half = np.array([g["finger_thickness"] / 2, g["pad_width"] / 2, 0.06])
+    colour = np.array(g.get("colour", [40, 40, 40]), np.float32)
+    centre_z = z - g["pad_height"] / 2 + half[2]
+    return [Box(centre=np.array([x, y, centre_z]) + side * (opening / 2 + half[0]) * axis,
+                half=half, yaw=float(yaw), colour=colour) for side in (-1, 1)]
+
+
+def box_surface_samples(centre, size, spacing: float = 0.001):
+    """Points and outward normals on the five visible faces of an axis-aligned box on a table
+    (no bottom face): a clay block of known shape for synthetic scenes."""
+    centre, size = np.asarray(centre, float), np.asarray(size, float)
+    lo, hi = centre - size / 2, centre + size / 2
+    pts, normals = [], []
+    for axis in range(3):
+        for sign, plane in ((-1, lo[axis]), (1, hi[axis])):
+            if axis == 2 and sign < 0:
+                continue
+            a, b = [i for i in range(3) if i != axis]
+            ga = np.arange(lo[a] + spacing / 2, hi[a], spacing)
+            gb = np.arange(lo[b] + spacing / 2, hi[b], spacing)
+            mesh = np.stack(np.meshgrid(ga, gb, indexing="ij"), -1).reshape(-1, 2)
+            face = np.empty((len(mesh), 3))
+            face[:, a], face[:, b], face[:, axis] = mesh[:, 0], mesh[:, 1], plane
+            n = np.zeros_like(face)
+            n[:, axis] = sign
+            pts.append(face)
+            normals.append(n)
+    return np.concatenate(pts).astype(np.float32), np.concatenate(normals).astype(np.float32)

@@ -1,0 +1,1 @@
+"""SculptDiff policy: PointBERT encoder + conditional U-Net diffusion, baselines, training."""

@@ -1,0 +1,40 @@
+"""The simulated cell: clay simulator + stage + four virtual D415s (no ROS)."""
+from __future__ import annotations
+
+import numpy as np
+
+from sculpt_perception.virtual_camera import cameras_from_cell, finger_boxes, stage_box
+
+from .cell import Cell, load_cell
+from .sim import make_clay
+
+
+class SimCell:
+    def __init__(self, cell: Cell | None = None, backend: str = "voxel", seed: int = 0,
+                 **clay_options):
+        self.cell = cell or load_cell()
+        self.clay = make_clay(backend, self.cell, seed=seed, **clay_options)
+        self.cameras = cameras_from_cell(self.cell.raw)
+        self.stage = stage_box(self.cell.raw)
+        self.clay_colour = np.array(self.cell.raw["clay"]["colour"], np.float32)
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self, seed: int | None = None, jitter: float = 0.0) -> None:
+        self.clay.reset(seed, jitter=jitter)
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+
+    def grasp(self, grasp) -> dict:
+        return self.clay.grasp(np.asarray(grasp, dtype=float))
+
+    def render(self, fingers=None) -> dict:
+        """{camera name: (xyz optical frame (H*W, 3), rgb (H*W, 3))}.
+
+        ``fingers`` = (grasp, opening) draws the fingers at that pose (occlusion during a grasp).
+        """
+        boxes = [self.stage]
+        if fingers is not None:
+            boxes += finger_boxes(self.cell.raw, *fingers)
+        pts, normals = self.clay.surface(samples_per_face=2)
+        return {cam.name: cam.render(boxes, pts, normals, self.clay_colour, self.rng)
+                for cam in self.cameras}
