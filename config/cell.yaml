@@ -80,8 +80,8 @@ fusion:
     z_margin: 0.002
   colour:                     # green clay; HSV alternative: {space: hsv, ranges: {h: [80, 160], s: [0.25, 1.0]}}
     space: lab
-    ranges: {a: [null, -5.0], b: [-5.0, null]}
-  outliers: {before_colour: false, after_colour: true, method: grid, cell: 0.004, min_density: 8, std_ratio: 2.0, neighbours: 20}
+    ranges: {L: [25.0, null], a: [null, -5.0], b: [-5.0, null]}   # L > 25 rejects dark noisy pixels (fingers, shadows)
+  outliers: {before_colour: false, after_colour: true, method: grid, cell: 0.004, min_density: 8, relative_density: 0.1, std_ratio: 2.0, neighbours: 20}
   base_plane: {enabled: true, spacing: 0.003, footprint_cell: 0.004, closing_cells: 1}
   downsample: {points: 2048, method: fps, seed: 0, when_too_few: upsample, fps_candidates: 8192}
   min_clay_points: 64

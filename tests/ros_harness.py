@@ -33,7 +33,8 @@ def ros_environment(domain_id: int, log_dir: Path) -> dict[str, str]:
     env = dict(os.environ)
     env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                ROS_LOG_DIR=str(log_dir), PYTHONUNBUFFERED="1", OMP_NUM_THREADS="1",
-               OMP_WAIT_POLICY="PASSIVE", RCUTILS_COLORIZED_OUTPUT="0")
+               OMP_WAIT_POLICY="PASSIVE", RCUTILS_COLORIZED_OUTPUT="0",
+               FASTRTPS_DEFAULT_PROFILES_FILE=str(REPO / "config" / "fastdds_large_data.xml"))
     env.pop("ROS_LOCALHOST_ONLY", None)
     return env
 
@@ -49,7 +50,8 @@ class NodeProcess:
                                      start_new_session=True)
 
     def output(self) -> str:
-        self._log.flush()
+        if not self._log.closed:
+            self._log.flush()
         return self.log_path.read_text(errors="replace")
 
     def alive(self) -> bool:
@@ -76,9 +78,8 @@ def node_command(executable: str, *args: str, params: Path | str | None = None,
                  ros_args: list[str] | None = None) -> list[str]:
     """Command line for a console script installed in the venv, with ROS arguments."""
     argv = [str(VENV_BIN / executable), *args]
-    extra = list(ros_args or [])
-    if params:
-        extra += ["--params-file", str(params)]
+    extra = ["--params-file", str(params)] if params else []
+    extra += list(ros_args or [])      # after the file, so -p overrides win
     if extra:
         argv += ["--ros-args", *extra]
     return argv
@@ -88,6 +89,8 @@ class RosClient:
     """An rclpy node in the test process on the test's domain, spun by a background thread."""
 
     def __init__(self, domain_id: int, name: str = "test_client"):
+        os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(REPO / "config" /
+                                                           "fastdds_large_data.xml")
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain_id)
         self.node = rclpy.create_node(name, context=self.context)

@@ -56,11 +56,12 @@ class OutlierConfig:
 
     ``method: knn`` is the open3d / reference rule: mean distance to ``neighbours`` nearest
     points above mean + std_ratio * std is an outlier (a KD-tree; ~20 ms per 5k points here).
-    ``method: grid`` (default) applies the same statistic to local density instead: points
-    are counted on a grid of ``cell`` metres, each point's density is the count in its 3x3x3
-    cells, and a density below mean - std_ratio * std (or below ``min_density``) is an
-    outlier. O(N), about a millisecond for 40k points, and isolated flying pixels, the
-    outliers of a stereo depth camera, have a density of a few points.
+    ``method: grid`` (default) judges local density instead: points are counted on a grid of
+    ``cell`` metres, each point's density is the count in its 3x3x3 cells, and a density below
+    ``min_density`` or below ``relative_density`` x the median is an outlier. O(N), about a
+    millisecond for 40k points. Isolated flying pixels, the outliers of a stereo depth
+    camera, have a density of a few points, while the clay's edges keep about half the
+    median, so edges survive (a mean - k*std rule on density cuts them).
     """
 
     before_colour: bool = False
@@ -70,6 +71,7 @@ class OutlierConfig:
     std_ratio: float = 2.0
     cell: float = 0.004
     min_density: int = 8
+    relative_density: float = 0.1
 
 
 @dataclass
@@ -188,8 +190,8 @@ def knn_inliers(xyz: np.ndarray, neighbours: int, std_ratio: float) -> np.ndarra
     return mean_d <= mean_d.mean() + std_ratio * mean_d.std()
 
 
-def grid_density_inliers(xyz: np.ndarray, cell: float, std_ratio: float, min_density: int
-                         ) -> np.ndarray:
+def grid_density_inliers(xyz: np.ndarray, cell: float, min_density: int,
+                         relative_density: float) -> np.ndarray:
     """Mask of inliers by local density on a grid (see OutlierConfig)."""
     if len(xyz) == 0:
         return np.ones(0, dtype=bool)
@@ -199,13 +201,13 @@ def grid_density_inliers(xyz: np.ndarray, cell: float, std_ratio: float, min_den
     counts = np.bincount(flat, minlength=int(np.prod(shape))).astype(np.float32).reshape(shape)
     density = ndimage.uniform_filter(counts, size=3, mode="constant") * 27.0
     d = density[ijk[:, 0], ijk[:, 1], ijk[:, 2]]
-    return (d >= d.mean() - std_ratio * d.std()) & (d >= min_density)
+    return d >= max(min_density, relative_density * np.median(d))
 
 
 def remove_statistical_outliers(xyz: np.ndarray, cfg: OutlierConfig) -> np.ndarray:
     if cfg.method == "knn":
         return knn_inliers(xyz, cfg.neighbours, cfg.std_ratio)
-    return grid_density_inliers(xyz, cfg.cell, cfg.std_ratio, cfg.min_density)
+    return grid_density_inliers(xyz, cfg.cell, cfg.min_density, cfg.relative_density)
 
 
 def footprint_grid(xy: np.ndarray, cell: float, closing_cells: int):
@@ -315,10 +317,19 @@ def fuse_raw(clouds: dict, cfg: FusionConfig, rng=None) -> FusedCloud:
     return fuse(parts, cfg, rng)
 
 
-def load_fusion_config(path="cell.yaml") -> FusionConfig:
-    """FusionConfig from a cell YAML (config/cell.yaml by default)."""
+def load_fusion_config(path="cell.yaml", extrinsics_file: str = "") -> FusionConfig:
+    """FusionConfig from a cell YAML (config/cell.yaml by default).
+
+    ``extrinsics_file`` (written by ``sculpt-calibrate refine --output``) overrides the
+    extrinsics of the cameras it names.
+    """
     import yaml
 
     from sculpt_msgs_py.paths import config_path
     with open(config_path(path)) as f:
-        return FusionConfig.from_dict(yaml.safe_load(f))
+        cfg = FusionConfig.from_dict(yaml.safe_load(f))
+    if extrinsics_file:
+        from .calibration import load_extrinsics
+        for name, t in load_extrinsics(extrinsics_file).items():
+            cfg.camera(name).base_from_camera = t
+    return cfg

@@ -1,0 +1,15 @@
+# ros2 run sculpt_perception cloud_fusion --ros-args --params-file config/cloud_fusion.yaml
+cloud_fusion:
+  ros__parameters:
+    cell_config: cell.yaml          # cameras, extrinsics and fusion settings (config/ relative)
+    extrinsics_file: ""             # optional: refined extrinsics from sculpt-calibrate
+    # camera_topics: [...]          # default: the topics in cell.yaml (realsense-ros naming)
+    sync_slop: 0.05                 # s: camera stamps within this of the newest make a group
+    camera_timeout: 1.0             # s: a camera silent this long counts as dead
+    missing_camera: fuse_others     # fuse_others (and warn) | refuse
+    publish_rate: 5.0               # Hz, at most, on output_topic
+    capture_timeout: 5.0            # s, when a CaptureCloud request gives timeout <= 0
+    max_input_points: 2000000       # larger declared clouds are dropped with a warning
+    check_frames: true              # drop clouds whose frame_id is not the calibrated one
+    output_topic: /sculpt/clay_cloud
+    capture_service: /sculpt/capture
