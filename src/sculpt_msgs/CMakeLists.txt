@@ -10,6 +10,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Grasp.msg"
   "srv/PredictGrasps.srv"
   "srv/CaptureCloud.srv"
+  "srv/HardwareCommand.srv"
   "action/ExecuteGrasp.action"
   "action/Sculpt.action"
   DEPENDENCIES builtin_interfaces sensor_msgs

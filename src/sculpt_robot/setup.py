@@ -23,6 +23,8 @@ setup(
             "sculpt_loop = sculpt_robot.sculpt_loop_node:main",
             "sculpt-gen-demos = sculpt_robot.demos:main",
             "sculpt-render = sculpt_robot.render:main",
+            "sculpt-demo = sculpt_robot.demo:main",
+            "bringup = sculpt_robot.bringup:main",
         ],
     },
 )

@@ -38,3 +38,22 @@ class SimCell:
         pts, normals = self.clay.surface(samples_per_face=2)
         return {cam.name: cam.render(boxes, pts, normals, self.clay_colour, self.rng)
                 for cam in self.cameras}
+
+    def observe(self, fusion_cfg=None, mode: str = "cameras") -> np.ndarray:
+        """The 2048-point clay cloud the policy sees.
+
+        ``cameras``: render the four virtual D415s and run the perception pipeline, exactly as
+        on the real cell (~0.6 s). ``truth``: sample the simulator's surface directly (fast).
+        """
+        from sculpt_perception.fusion import fuse_raw
+        if mode == "truth":
+            return self.clay.surface_cloud(2048, seed=int(self.rng.integers(1 << 31)))
+        cfg = fusion_cfg or self._fusion_cfg()
+        clouds = {name: (xyz, rgb, 0) for name, (xyz, rgb) in self.render().items()}
+        return fuse_raw(clouds, cfg, self.rng).xyz
+
+    def _fusion_cfg(self):
+        if getattr(self, "_cached_fusion_cfg", None) is None:
+            from sculpt_perception.fusion import FusionConfig
+            self._cached_fusion_cfg = FusionConfig.from_dict(self.cell.raw)
+        return self._cached_fusion_cfg

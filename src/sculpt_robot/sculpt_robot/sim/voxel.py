@@ -27,7 +27,8 @@ class VoxelConfig:
     voxel: float = 0.002          # edge of a voxel (m)
     half_extent: float = 0.09     # grid covers stage centre +- this in x and y (m)
     height: float = 0.12          # grid covers the stage top .. + this in z (m)
-    height_bias: float = 0.5      # placement cost per metre of height, relative to flow distance
+    height_bias: float = 0.3      # placement cost per metre of height, relative to flow distance
+    closing_axis_cost: float = 6.0  # cost per metre of flow along the closing axis (vs 1 along the fingers)
     max_rounds: int = 200
 
 
@@ -127,7 +128,7 @@ class VoxelClay:
         forbidden = band[:, :, None] & (dz >= -g.pad_height / 2)[None, None, :]
         # Cost of a cell: how far the clay must flow to get there from between the fingers,
         # mostly along the finger plane (v); flowing along the closing axis is harder.
-        flow = 3.0 * np.maximum(np.abs(u) - float(grasp[4]) / 2, 0) + \
+        flow = self.cfg.closing_axis_cost * np.maximum(np.abs(u) - float(grasp[4]) / 2, 0) + \
             np.maximum(np.abs(v) - g.pad_width / 2, 0)
         cost = flow[:, :, None] + self.cfg.height_bias * np.maximum(dz, 0)[None, None, :]
         placed = self._place(n, forbidden, cost)

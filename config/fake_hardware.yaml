@@ -1,0 +1,13 @@
+# ros2 run sculpt_robot fake_hardware --ros-args --params-file config/fake_hardware.yaml
+fake_hardware:
+  ros__parameters:
+    mode: sim                   # sim (simulated clay) | replay (a recorded rosbag2 episode)
+    cell_config: cell.yaml
+    backend: voxel              # clay simulator: voxel | mpm (needs taichi)
+    seed: 0
+    reset_jitter: 0.0           # m: random variation of the block size on /sim/reset
+    camera_rate: 2.0            # Hz per camera
+    time_scale: 0.0             # motion time = distance / speed x this (1.0 = real speed)
+    render_fingers: false       # re-render with the fingers in view after each move
+    bag: ""                     # replay mode: a rosbag2 directory
+    hardware_service: /sim/hardware

@@ -1,0 +1,27 @@
+# Compact SculptDiff for CPU training and fast inference: the same architecture, smaller.
+policy:
+  name: compact
+  num_points: 512
+  horizon: 4
+  encoder: {num_group: 32, group_size: 16, encoder_dims: 64, pointnet_dims: [32, 64, 64],
+            trans_dim: 128, depth: 4, num_heads: 4, head_dims: [256, 128], drop_path: 0.0}
+  down_dims: [64, 128, 256]
+  kernel_size: 5
+  n_groups: 8
+  step_embed_dim: 64
+  train_steps: 100
+  sampler: ddim
+  inference_steps: 10
+  cloud_scale: 0.1
+train:
+  batch_size: 64
+  lr: 1.0e-4
+  weight_decay: 1.0e-6
+  warmup_steps: 100
+  steps: 3000
+  ema_power: 0.75
+  val_every: 250
+  save_every: 500
+  bf16: false
+  seed: 0
+  shapes: [x, line, cone]

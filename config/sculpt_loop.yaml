@@ -1,0 +1,13 @@
+# ros2 run sculpt_robot sculpt_loop --ros-args --params-file config/sculpt_loop.yaml
+sculpt_loop:
+  ros__parameters:
+    cell_config: cell.yaml
+    max_grasps: 15               # default when the goal's max_grasps is 0
+    replan_each_grasp: false     # false: execute the whole predicted chunk (as the reference)
+    cd_threshold: 0.0            # m: stop when the Chamfer distance is below (0 = off)
+    capture_timeout: 10.0
+    predict_timeout: 60.0
+    execute_timeout: 120.0
+    server_wait: 30.0            # s to wait for capture / policy / driver to appear
+    record_dir: ""               # record each episode as a rosbag2 directory here
+    compute_emd: true

@@ -1,0 +1,75 @@
+"""DDPM training noise and DDPM / DDIM sampling, written out (no `diffusers` dependency).
+
+Why our own: the maths is ~60 lines, we need only the squared-cosine schedule with epsilon
+prediction and sample clipping, and owning it keeps inference free of a large dependency whose
+scheduler API changes between releases; the tests check it against closed forms.
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+
+
+def squared_cosine_betas(steps: int, max_beta: float = 0.999) -> torch.Tensor:
+    """The 'squaredcos_cap_v2' schedule (Nichol & Dhariwal 2021)."""
+    def alpha_bar(t):
+        return math.cos((t + 0.008) / 1.008 * math.pi / 2) ** 2
+    return torch.tensor([min(1 - alpha_bar((i + 1) / steps) / alpha_bar(i / steps), max_beta)
+                         for i in range(steps)], dtype=torch.float64)
+
+
+class NoiseSchedule:
+    def __init__(self, train_steps: int = 100, clip_sample: float = 1.0):
+        self.train_steps = train_steps
+        self.clip = clip_sample
+        self.betas = squared_cosine_betas(train_steps)
+        self.alphas = 1 - self.betas
+        self.alpha_bar = torch.cumprod(self.alphas, 0)
+
+    def add_noise(self, x0: torch.Tensor, noise: torch.Tensor, t: torch.Tensor):
+        ab = self.alpha_bar.to(x0.device)[t].to(x0.dtype).view(-1, *[1] * (x0.dim() - 1))
+        return ab.sqrt() * x0 + (1 - ab).sqrt() * noise
+
+    def _x0(self, x, eps, ab):
+        x0 = (x - (1 - ab).sqrt() * eps) / ab.sqrt()
+        return x0.clamp(-self.clip, self.clip) if self.clip else x0
+
+    @torch.no_grad()
+    def sample(self, model, shape, cond, generator: torch.Generator | None = None,
+               sampler: str = "ddim", steps: int | None = None) -> torch.Tensor:
+        """model(x, t (B,), cond) -> eps. DDPM uses all train steps; DDIM ``steps`` of them."""
+        device = cond.device
+        x = torch.randn(shape, generator=generator, device="cpu").to(device)
+        if sampler == "ddpm":
+            timesteps = list(range(self.train_steps - 1, -1, -1))
+        elif sampler == "ddim":
+            n = steps or 10
+            stride = self.train_steps // n
+            timesteps = list(range(self.train_steps - 1, -1, -stride))[:n]
+        else:
+            raise ValueError(f"sampler must be 'ddpm' or 'ddim', got {sampler!r}")
+        ab_all = self.alpha_bar.to(device)
+        for i, t in enumerate(timesteps):
+            tt = torch.full((shape[0],), t, device=device, dtype=torch.long)
+            eps = model(x, tt, cond).float()
+            ab = ab_all[t].float()
+            x0 = self._x0(x, eps, ab)
+            if sampler == "ddim":           # deterministic DDIM (eta = 0)
+                t_prev = timesteps[i + 1] if i + 1 < len(timesteps) else -1
+                ab_prev = ab_all[t_prev].float() if t_prev >= 0 else torch.tensor(1.0, device=device)
+                eps = (x - ab.sqrt() * x0) / (1 - ab).sqrt()
+                x = ab_prev.sqrt() * x0 + (1 - ab_prev).sqrt() * eps
+            else:                           # DDPM posterior mean + noise
+                ab_prev = ab_all[t - 1].float() if t > 0 else torch.tensor(1.0, device=device)
+                beta = self.betas[t].float().to(device)
+                alpha = 1 - beta
+                mean = (ab_prev.sqrt() * beta / (1 - ab)) * x0 + \
+                    (alpha.sqrt() * (1 - ab_prev) / (1 - ab)) * x
+                if t > 0:
+                    var = beta * (1 - ab_prev) / (1 - ab)
+                    z = torch.randn(shape, generator=generator, device="cpu").to(device)
+                    x = mean + var.clamp(min=1e-20).sqrt() * z
+                else:
+                    x = mean
+        return x

@@ -1,0 +1,149 @@
+"""policy_server: sculpt_msgs/srv/PredictGrasps on /sculpt/predict_grasps.
+
+Parameters name one or more policies as ``name=spec`` strings, where spec is a checkpoint
+directory (diffusion policy) or a baseline (see sculpt_policy.registry); the request's
+``policy`` field picks one ("" = ``default_policy``, else the first). Requests are validated
+(x, y, z present and finite, min_points <= points <= max_points, same frame for state and
+goal) and answered with success=false + message when they are not; the node keeps serving.
+Predictions run in their own callback group, so the node stays responsive meanwhile.
+"""
+from __future__ import annotations
+
+import math
+import threading
+
+import numpy as np
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.node import Node
+from sculpt_msgs.srv import PredictGrasps
+from visualization_msgs.msg import Marker, MarkerArray
+
+from sculpt_msgs_py.grasp import grasp_to_vector, vector_to_grasp
+from sculpt_msgs_py.point_cloud2 import cloud_size, cloud_to_arrays
+from sculpt_msgs_py.runtime import run_node
+
+from .registry import make_predictor
+
+
+class RequestError(ValueError):
+    pass
+
+
+def validate_cloud(msg, what: str, min_points: int, max_points: int) -> np.ndarray:
+    declared = cloud_size(msg)
+    if declared > max_points:
+        raise RequestError(f"{what} declares {declared} points, more than max_points="
+                           f"{max_points}")
+    try:
+        xyz = cloud_to_arrays(msg, with_rgb=False).xyz
+    except ValueError as exc:
+        raise RequestError(f"{what}: {exc}") from None
+    if len(xyz) < min_points:
+        raise RequestError(f"{what} has {len(xyz)} finite points, fewer than min_points="
+                           f"{min_points}")
+    return xyz
+
+
+class PolicyServer(Node):
+    def __init__(self):
+        super().__init__("policy_server")
+        p = self.declare_parameter
+        specs = p("policies", ["compact=models/compact"]).value
+        self.default = p("default_policy", "").value
+        self.min_points = p("min_points", 64).value
+        self.max_points = p("max_points", 200_000).value
+        self.base_frame = p("base_frame", "").value
+        device = p("device", "cpu").value
+        threads = p("torch_threads", 1).value
+        warmup = p("warmup", True).value
+        service = p("service", "/sculpt/predict_grasps").value
+        if self.min_points < 1 or self.max_points < self.min_points:
+            raise ValueError("parameters min_points/max_points: need 1 <= min_points <= "
+                             "max_points")
+        import torch
+        torch.set_num_threads(max(1, threads))
+        self.predictors = {}
+        for spec in specs:
+            name, sep, target = spec.partition("=")
+            if not sep or not name:
+                raise ValueError(f"parameter policies: entry {spec!r} is not name=spec")
+            self.predictors[name] = make_predictor(target, device=device)
+        if not self.predictors:
+            raise ValueError("parameter policies is empty")
+        if self.default and self.default not in self.predictors:
+            raise ValueError(f"parameter default_policy {self.default!r} is not one of "
+                             f"{sorted(self.predictors)}")
+        self.default = self.default or next(iter(self.predictors))
+        if warmup:
+            self._warm_up()
+        self.markers = self.create_publisher(MarkerArray, "/sculpt/planned_grasps", 1)
+        self._lock = threading.Lock()
+        self.create_service(PredictGrasps, service, self.predict,
+                            callback_group=MutuallyExclusiveCallbackGroup())
+        self.get_logger().info(f"serving {sorted(self.predictors)} (default {self.default}) "
+                               f"on {service}")
+
+    def _warm_up(self):
+        rng = np.random.default_rng(0)
+        cloud = (rng.normal(0, 0.02, (2048, 3)) + [0.6, 0.0, 0.12]).astype(np.float32)
+        for name, predictor in self.predictors.items():
+            t = predictor.predict(cloud, cloud, None, seed=1).inference_time
+            self.get_logger().info(f"warmed up {name}: {t * 1000:.0f} ms")
+
+    def predict(self, request, response):
+        try:
+            name = request.policy or self.default
+            if name not in self.predictors:
+                raise RequestError(f"unknown policy {name!r}; serving {sorted(self.predictors)}")
+            state = validate_cloud(request.state, "state", self.min_points, self.max_points)
+            goal = validate_cloud(request.goal, "goal", self.min_points, self.max_points)
+            frames = {request.state.header.frame_id, request.goal.header.frame_id}
+            if len(frames) != 1 or "" in frames:
+                raise RequestError(f"state and goal must share one frame id, got "
+                                   f"'{request.state.header.frame_id}' and "
+                                   f"'{request.goal.header.frame_id}'")
+            if self.base_frame and frames != {self.base_frame}:
+                raise RequestError(f"clouds must be in '{self.base_frame}', got {frames.pop()}")
+            previous = None
+            if request.has_previous:
+                previous = grasp_to_vector(request.previous)
+                if not np.isfinite(previous).all():
+                    raise RequestError("previous grasp has non-finite values")
+            with self._lock:
+                pred = self.predictors[name].predict(state, goal, previous,
+                                                     seed=int(request.seed))
+        except RequestError as exc:
+            response.success, response.message = False, str(exc)
+            self.get_logger().warning(f"rejected request: {exc}", throttle_duration_sec=2.0)
+            return response
+        except Exception as exc:       # a failing model must not take the server down
+            response.success, response.message = False, f"prediction failed: {exc}"
+            self.get_logger().error(response.message)
+            return response
+        response.success = True
+        response.message = f"{name}: {len(pred.grasps)} grasps" + (", done" if pred.done else "")
+        response.grasps = [vector_to_grasp(g) for g in pred.grasps]
+        response.done = pred.done
+        response.inference_time = float(pred.inference_time)
+        self.markers.publish(self._markers(pred.grasps, request.state.header))
+        return response
+
+    def _markers(self, grasps, header) -> MarkerArray:
+        out = MarkerArray(markers=[Marker(action=Marker.DELETEALL, header=header)])
+        for i, (x, y, z, yaw, width) in enumerate(grasps):
+            m = Marker(header=header, ns="planned_grasps", id=i, type=Marker.CUBE,
+                       action=Marker.ADD)
+            m.pose.position.x, m.pose.position.y, m.pose.position.z = float(x), float(y), float(z)
+            m.pose.orientation.z, m.pose.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
+            m.scale.x, m.scale.y, m.scale.z = max(float(width), 0.002), 0.04, 0.004
+            m.color.r, m.color.g, m.color.b, m.color.a = 1.0, 0.3 * i, 0.1, 0.8
+            out.markers.append(m)
+        return out
+
+
+def main(argv=None):
+    raise SystemExit(run_node(PolicyServer, argv))
+
+
+if __name__ == "__main__":
+    main()

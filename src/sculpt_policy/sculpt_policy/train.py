@@ -1,0 +1,230 @@
+"""sculpt-train: train a SculptDiff policy on demonstrations (SculptDiff dataset layout).
+
+    sculpt-train --config policy/compact.yaml --data DATA_DIR --out CKPT_DIR \
+        [--set train.steps=500 policy.encoder.depth=2 ...] [--resume] [--device auto|cpu|cuda]
+
+Multi-GPU: ``torchrun --nproc_per_node=N $(which sculpt-train) ...`` (DDP; rank 0 logs and
+saves). Writes CKPT_DIR/{model.safetensors, config.json, training_state.pt} (EMA weights are
+the ones saved for inference) and CKPT_DIR/train_log.csv (step, loss, val_loss, lr, seconds).
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import csv
+import math
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+from tqdm import tqdm
+
+from sculpt_msgs_py.paths import config_path
+
+from .checkpoint import load_training_state, save_checkpoint
+from .data import DemoDataset, all_action_rows
+from .dataset import read_demos
+from .normalizer import MinMaxNormalizer
+from .policy import PolicyConfig, SculptDiffPolicy
+
+SHAPE_DIRS = {"x": "X", "line": "Line", "cone": "Cone"}
+
+
+def load_config(path, overrides=()) -> dict:
+    with open(config_path(path)) as f:
+        cfg = yaml.safe_load(f)
+    for item in overrides:
+        key, _, value = item.partition("=")
+        if not _:
+            raise ValueError(f"override {item!r} is not key=value")
+        node = cfg
+        parts = key.split(".")
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        node[parts[-1]] = yaml.safe_load(value)
+    return cfg
+
+
+def stage_centre_xy() -> np.ndarray:
+    with open(config_path("cell.yaml")) as f:
+        return np.asarray(yaml.safe_load(f)["stage"]["centre"], np.float64)
+
+
+class EMA:
+    """Exponential moving average of weights, warm-up decay 1 - (1 + step)^-power (max 0.9999),
+    as Diffusion Policy's EMAModel."""
+
+    def __init__(self, model: torch.nn.Module, power: float = 0.75, max_decay: float = 0.9999):
+        self.model = copy.deepcopy(model).eval().requires_grad_(False)
+        self.power, self.max_decay, self.step = power, max_decay, 0
+
+    @torch.no_grad()
+    def update(self, model: torch.nn.Module) -> None:
+        self.step += 1
+        decay = min(self.max_decay, max(0.0, 1 - (1 + self.step) ** -self.power))
+        for e, p in zip(self.model.state_dict().values(), model.state_dict().values()):
+            if e.dtype.is_floating_point:
+                e.mul_(decay).add_(p.detach(), alpha=1 - decay)
+            else:
+                e.copy_(p)
+
+
+def cosine_with_warmup(warmup: int, total: int):
+    def factor(step):
+        if step < warmup:
+            return (step + 1) / max(1, warmup)
+        progress = (step - warmup) / max(1, total - warmup)
+        return 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
+    return factor
+
+
+def pick_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=True,
+          demos=None) -> dict:
+    """Train; returns a summary dict (final losses, seconds, samples/s)."""
+    pcfg = PolicyConfig.from_dict(cfg["policy"])
+    tcfg = cfg["train"]
+    distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
+    rank = int(os.environ.get("RANK", "0"))
+    dev = pick_device(device)
+    if distributed:
+        torch.distributed.init_process_group("nccl" if dev.type == "cuda" else "gloo")
+        if dev.type == "cuda":
+            dev = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+            torch.cuda.set_device(dev)
+    seed = int(tcfg.get("seed", 0))
+    torch.manual_seed(seed + rank)
+    shapes = [SHAPE_DIRS.get(s, s) for s in tcfg.get("shapes", SHAPE_DIRS)]
+    demos = demos if demos is not None else read_demos(data_dir, shapes=shapes)
+    train_demos = [d for d in demos if d.split == "Train"]
+    val_demos = [d for d in demos if d.split == "Test"]
+    if not train_demos:
+        raise ValueError(f"no Train demonstrations in {data_dir} for shapes {shapes}")
+    centre = stage_centre_xy()
+    out_dir = Path(out_dir)
+    state = load_training_state(out_dir) if resume else None
+    if state is not None:
+        normalizer = MinMaxNormalizer.from_dict(state["normalizer"])
+    else:
+        normalizer = MinMaxNormalizer.fit(all_action_rows(train_demos, centre), margin=0.02)
+    model = SculptDiffPolicy(pcfg, normalizer).to(dev)
+    ema = EMA(model, float(tcfg.get("ema_power", 0.75)))
+    opt = torch.optim.AdamW(model.parameters(), lr=float(tcfg["lr"]),
+                            weight_decay=float(tcfg["weight_decay"]))
+    steps = int(tcfg["steps"])
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, cosine_with_warmup(int(tcfg.get("warmup_steps", 0)), steps))
+    start = 0
+    if state is not None:
+        model.load_state_dict(state["model"])
+        ema.model.load_state_dict(state["ema"])
+        ema.step = state["ema_step"]
+        opt.load_state_dict(state["optimizer"])
+        sched.load_state_dict(state["scheduler"])
+        start = state["step"]
+    net = torch.nn.parallel.DistributedDataParallel(model) if distributed else model
+    batch = int(tcfg["batch_size"])
+    train_set = DemoDataset(train_demos, normalizer, pcfg.horizon, pcfg.num_points, centre,
+                            augment=True, seed=seed + 1000 * rank + start)
+    sampler = torch.utils.data.RandomSampler(train_set, replacement=True,
+                                             num_samples=(steps - start) * batch)
+    loader = torch.utils.data.DataLoader(train_set, batch_size=batch, sampler=sampler,
+                                         num_workers=int(tcfg.get("num_workers", 0)),
+                                         drop_last=True)
+    val_set = DemoDataset(val_demos or train_demos, normalizer, pcfg.horizon, pcfg.num_points,
+                          centre, augment=False, seed=12345)
+    use_bf16 = bool(tcfg.get("bf16", False))
+    log_path = out_dir / "train_log.csv"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    new_log = not (resume and log_path.exists())
+    log_file = open(log_path, "w" if new_log else "a", newline="")
+    log = csv.writer(log_file)
+    if new_log:
+        log.writerow(["step", "loss", "val_loss", "lr", "seconds"])
+    t0 = time.perf_counter()
+    last_loss, val_loss = float("nan"), float("nan")
+    bar = tqdm(total=steps, initial=start, desc=f"train {pcfg.name}", unit="step",
+               disable=not progress or rank != 0)
+    step = start
+    model.train()
+
+    def checkpoint():
+        if rank != 0:
+            return
+        save_checkpoint(out_dir, ema.model, meta={
+            "step": step, "loss": last_loss, "val_loss": val_loss, "config": cfg,
+            "data": str(data_dir)}, training_state={
+            "model": model.state_dict(), "ema": ema.model.state_dict(), "ema_step": ema.step,
+            "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "step": step,
+            "normalizer": normalizer.to_dict()})
+
+    for s, g, prev, chunk in loader:
+        s, g, prev, chunk = s.to(dev), g.to(dev), prev.to(dev), chunk.to(dev)
+        with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=use_bf16):
+            loss = net(s, g, prev, chunk)     # forward() is the loss, so DDP syncs grads
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+        ema.update(model)
+        step += 1
+        last_loss = float(loss.detach())
+        if step % int(tcfg.get("val_every", 100)) == 0 or step == steps:
+            val_loss = validation_loss(ema.model, val_set, batch, dev)
+        log.writerow([step, f"{last_loss:.6f}", f"{val_loss:.6f}",
+                      f"{sched.get_last_lr()[0]:.3e}", f"{time.perf_counter() - t0:.2f}"])
+        bar.set_postfix(loss=f"{last_loss:.4f}", val=f"{val_loss:.4f}")
+        bar.update(1)
+        if step % int(tcfg.get("save_every", 500)) == 0:
+            checkpoint()
+    bar.close()
+    log_file.close()
+    checkpoint()
+    seconds = time.perf_counter() - t0
+    if distributed:
+        torch.distributed.destroy_process_group()
+    return {"steps": step, "loss": last_loss, "val_loss": val_loss, "seconds": seconds,
+            "samples_per_s": (step - start) * batch / max(seconds, 1e-9)}
+
+
+@torch.no_grad()
+def validation_loss(model, dataset, batch: int, device, batches: int = 4) -> float:
+    """Mean loss of the EMA model on held-out demos, same noise every time (comparable)."""
+    model.eval()
+    gen = torch.Generator().manual_seed(0)
+    n = len(dataset)
+    losses = []
+    for b in range(batches):
+        idx = [(b * batch + i) % n for i in range(min(batch, n))]
+        items = [dataset[i] for i in idx]
+        s, g, prev, chunk = (torch.stack(x).to(device) for x in zip(*items))
+        losses.append(float(model.loss(s, g, prev, chunk, generator=gen)))
+    return float(np.mean(losses))
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description="Train a SculptDiff policy.")
+    parser.add_argument("--config", default="policy/compact.yaml")
+    parser.add_argument("--data", required=True, type=Path)
+    parser.add_argument("--out", required=True, type=Path)
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--resume", action="store_true")
+    parser.add_argument("--device", default="auto")
+    args = parser.parse_args(argv)
+    cfg = load_config(args.config, args.set)
+    summary = train(cfg, args.data, args.out, args.device, args.resume)
+    print(f"trained {summary['steps']} steps in {summary['seconds']:.0f} s "
+          f"({summary['samples_per_s']:.1f} samples/s): loss {summary['loss']:.4f}, "
+          f"val_loss {summary['val_loss']:.4f} -> {args.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,154 @@
+"""sculpt-demo: bring up the simulated cell, sculpt goals with the compact policy, report.
+
+    sculpt-demo [--goals x [line cone]] [--max-grasps 10] [--policy compact] [--out out/demo]
+
+Prints a line per grasp (grasp, CD to the goal, time), writes <out>/<goal>_strip.png (start,
+each grasp, goal) and <out>/results.json, shuts the cell down, exits 0 when every goal ran.
+Node logs go to <out>/cell.log.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sculpt_msgs_py.grasp import format_grasp, grasp_to_vector
+from sculpt_msgs_py.paths import config_dir
+from sculpt_msgs_py.point_cloud2 import cloud_to_arrays
+
+from .bringup import Bringup
+from .render import render_strip
+
+
+def run_demo(goals, max_grasps: int, policy: str, out: Path, timeout: float = 900.0,
+             overrides: dict | None = None, echo_logs: bool = False) -> dict:
+    import rclpy
+    from rclpy.action import ActionClient
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import PointCloud2
+    from sculpt_msgs.action import Sculpt
+    from std_srvs.srv import Trigger
+
+    out.mkdir(parents=True, exist_ok=True)
+    t_start = time.monotonic()
+    log = open(out / "cell.log", "w")
+    cell = Bringup("bringup_sim.yaml", overrides, log_file=log, echo=echo_logs)
+    import os
+    os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE",
+                          str(config_dir() / "fastdds_large_data.xml"))
+    cell.start()
+    rclpy.init()
+    node = rclpy.create_node("sculpt_demo")
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    spin = threading.Thread(target=executor.spin, daemon=True)
+    spin.start()
+    states: list[np.ndarray] = []
+    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    node.create_subscription(PointCloud2, "/sculpt/loop/state",
+                             lambda m: states.append(cloud_to_arrays(m, False).xyz), qos)
+    client = ActionClient(node, Sculpt, "/sculpt/sculpt")
+    reset = node.create_client(Trigger, "/sim/reset")
+    results = {"goals": {}, "policy": policy}
+    try:
+        print("[demo] starting the simulated cell (fake_hardware, cloud_fusion, "
+              "policy_server, gripper_driver, sculpt_loop) ...", flush=True)
+        deadline = time.monotonic() + 180
+        while not client.wait_for_server(timeout_sec=1.0):
+            if cell.dead() or time.monotonic() > deadline:
+                raise RuntimeError(f"the cell did not come up (dead: {cell.dead()}); "
+                                   f"see {out / 'cell.log'}")
+        for i, name in enumerate(goals):
+            if i > 0:
+                reset.wait_for_service(timeout_sec=30)
+                done = threading.Event()
+                reset.call_async(Trigger.Request()).add_done_callback(lambda _: done.set())
+                done.wait(60)
+                time.sleep(1.0)
+            states.clear()
+            print(f"[demo] sculpting '{name}' with policy '{policy}' "
+                  f"(max {max_grasps} grasps)", flush=True)
+            t_goal = time.monotonic()
+            per_grasp = []
+            last = [time.monotonic()]
+
+            def on_feedback(msg, per_grasp=per_grasp, last=last):
+                fb = msg.feedback
+                now = time.monotonic()
+                g = grasp_to_vector(fb.grasp)
+                per_grasp.append({"index": int(fb.grasp_index), "grasp": g.tolist(),
+                                  "chamfer": float(fb.chamfer), "seconds": now - last[0]})
+                print(f"[demo] {name} grasp {fb.grasp_index:2d}: {format_grasp(g)}  "
+                      f"CD {fb.chamfer:.4f} m  {now - last[0]:5.1f} s", flush=True)
+                last[0] = now
+
+            goal = Sculpt.Goal(goal_name=name, max_grasps=max_grasps, policy=policy)
+            fut = client.send_goal_async(goal, feedback_callback=on_feedback)
+            handle = _wait(fut, 60)
+            if not handle.accepted:
+                raise RuntimeError("the sculpt loop rejected the goal")
+            res = _wait(handle.get_result_async(), timeout).result
+            seconds = time.monotonic() - t_goal
+            goal_cloud = np.load(config_dir() / "goals" / f"{name}.npy")
+            strip = out / f"{name}_strip.png"
+            time.sleep(0.5)
+            frames = list(states)
+            if frames:
+                render_strip(frames + [goal_cloud], strip,
+                             ["start"] + [f"grasp {k}" for k in range(1, len(frames))]
+                             + ["goal"])
+            results["goals"][name] = {
+                "success": bool(res.success), "message": res.message,
+                "grasps_executed": int(res.grasps_executed), "chamfer": res.chamfer,
+                "emd": res.emd, "hausdorff": res.hausdorff, "seconds": seconds,
+                "per_grasp": per_grasp, "strip": str(strip) if frames else None}
+            print(f"[demo] '{name}': {res.grasps_executed} grasps, CD {res.chamfer:.4f}, "
+                  f"EMD {res.emd:.4f}, Hausdorff {res.hausdorff:.4f} m in {seconds:.0f} s "
+                  f"({res.message}); strip: {strip}", flush=True)
+            if not res.success:
+                break
+    finally:
+        executor.shutdown(timeout_sec=1)
+        node.destroy_node()
+        rclpy.try_shutdown()
+        codes = cell.stop()
+        log.close()
+    results["total_seconds"] = time.monotonic() - t_start
+    results["node_exit_codes"] = codes
+    (out / "results.json").write_text(json.dumps(results, indent=2))
+    print(f"[demo] results: {out / 'results.json'}; cell stopped ({codes})", flush=True)
+    return results
+
+
+def _wait(future, timeout):
+    done = threading.Event()
+    future.add_done_callback(lambda _: done.set())
+    if not done.wait(timeout):
+        raise TimeoutError(f"no answer within {timeout} s")
+    return future.result()
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description="Sculpt on the simulated cell.")
+    parser.add_argument("--goals", nargs="+", default=["x"], choices=["x", "line", "cone"])
+    parser.add_argument("--max-grasps", type=int, default=10)
+    parser.add_argument("--policy", default="compact")
+    parser.add_argument("--out", type=Path, default=Path("out/demo"))
+    parser.add_argument("--logs", action="store_true", help="echo node logs to the console")
+    args = parser.parse_args(argv)
+    results = run_demo(args.goals, args.max_grasps, args.policy, args.out,
+                       echo_logs=args.logs)
+    ok = len(results["goals"]) == len(args.goals) and all(
+        g["success"] for g in results["goals"].values())
+    sys.exit(0 if ok else 1)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,148 @@
+"""fake_hardware: the simulated cell (mode ``sim``) or a recorded episode (mode ``replay``).
+
+Both publish the four camera topics exactly as realsense-ros would (sensor-data QoS, the
+calibrated optical frame ids, 640x480 organised xyz+rgb), and serve the driver <-> hardware
+interface sculpt_msgs/srv/HardwareCommand on ``hardware_service``, so gripper_driver runs the
+same code path as on the real robot.
+- sim: the clay simulator deforms under each squeeze; the cameras show the clay as it is after
+  it (the re-render finishes before the squeeze command returns, so no later-stamped cloud
+  shows the old clay). ``/sim/reset`` (std_srvs/Trigger) restores a fresh block.
+- replay: plays the camera clouds of a rosbag2 episode with their stamps remapped to now;
+  each executed squeeze advances to the next recorded state.
+"""
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import yaml
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import PointCloud2
+from sculpt_msgs.srv import HardwareCommand
+from std_srvs.srv import Trigger
+
+from sculpt_msgs_py.paths import config_path
+from sculpt_msgs_py.point_cloud2 import arrays_to_cloud
+from sculpt_msgs_py.runtime import run_node
+
+from .bag import episode_states
+from .hardware import HardwareError, SimHardware
+
+
+class FakeHardware(Node):
+    def __init__(self):
+        super().__init__("fake_hardware")
+        p = self.declare_parameter
+        self.mode = p("mode", "sim").value
+        cell_file = p("cell_config", "cell.yaml").value
+        rate = p("camera_rate", 2.0).value
+        time_scale = p("time_scale", 0.0).value
+        self.seed = p("seed", 0).value
+        self.reset_jitter = p("reset_jitter", 0.0).value
+        self.render_fingers = p("render_fingers", False).value
+        backend = p("backend", "voxel").value
+        bag = p("bag", "").value
+        hardware_service = p("hardware_service", "/sim/hardware").value
+        if self.mode not in ("sim", "replay"):
+            raise ValueError(f"parameter mode must be 'sim' or 'replay', got {self.mode!r}")
+        if rate <= 0:
+            raise ValueError("parameter camera_rate must be > 0")
+        with open(config_path(cell_file)) as f:
+            self.cell_raw = yaml.safe_load(f)
+        self.cams = self.cell_raw["cameras"]
+        self.pubs = [self.create_publisher(PointCloud2, c["topic"], qos_profile_sensor_data)
+                     for c in self.cams]
+        self._frames_lock = threading.Lock()
+        self.frames: list[PointCloud2] = []
+        if self.mode == "sim":
+            from .cell import load_cell
+            from .sim_cell import SimCell
+            self.sim = SimCell(load_cell(cell_file), backend=backend, seed=self.seed)
+            self.hardware = SimHardware(self.cell_raw, self._squeeze_sim, time_scale)
+            self._render()
+            self.create_service(Trigger, "/sim/reset", self.reset,
+                                callback_group=MutuallyExclusiveCallbackGroup())
+        else:
+            if not bag:
+                raise ValueError("parameter bag is required in replay mode")
+            self.states, _ = episode_states(config_path(bag), [c["topic"] for c in self.cams])
+            if not self.states or not self.states[0]["cameras"]:
+                raise ValueError(f"bag {bag} holds no camera clouds")
+            self.state_index = 0
+            self.hardware = SimHardware(self.cell_raw, self._squeeze_replay, time_scale)
+            self._load_recorded(0)
+        # Reentrant: 'stop' must get through while a 'move' is in progress.
+        self.create_service(HardwareCommand, hardware_service, self.command,
+                            callback_group=ReentrantCallbackGroup())
+        self.create_timer(1.0 / rate, self.publish, callback_group=MutuallyExclusiveCallbackGroup())
+        self.get_logger().info(f"fake hardware in {self.mode} mode; cameras at {rate} Hz, "
+                               f"hardware on {hardware_service}")
+
+    # --- camera frames -----------------------------------------------------------------
+    def _render(self, fingers=None) -> None:
+        views = self.sim.render(fingers)
+        frames = []
+        for cam, model in zip(self.cams, self.sim.cameras):
+            xyz, rgb = views[cam["name"]]
+            frames.append(arrays_to_cloud(xyz, cam["frame_id"], 0, rgb=rgb,
+                                          organized_width=model.model.width))
+        with self._frames_lock:
+            self.frames = frames
+
+    def _load_recorded(self, k: int) -> None:
+        recorded = self.states[k]["cameras"]
+        with self._frames_lock:
+            self.frames = [recorded.get(c["topic"]) for c in self.cams]
+
+    def publish(self) -> None:
+        stamp = self.get_clock().now().to_msg()
+        with self._frames_lock:
+            frames = list(self.frames)
+        for pub, msg in zip(self.pubs, frames):
+            if msg is None:
+                continue
+            msg.header.stamp = stamp
+            pub.publish(msg)
+
+    # --- hardware ------------------------------------------------------------------------
+    def _squeeze_sim(self, grasp) -> None:
+        info = self.sim.grasp(grasp)
+        self._render()
+        self.get_logger().info(f"squeeze at {np.round(grasp, 4).tolist()}: "
+                               f"{info['displaced']} voxels moved")
+
+    def _squeeze_replay(self, grasp) -> None:
+        self.state_index = min(self.state_index + 1, len(self.states) - 1)
+        self._load_recorded(self.state_index)
+        self.get_logger().info(f"replay: advanced to recorded state {self.state_index}")
+
+    def command(self, request, response):
+        try:
+            state = self.hardware.command(request.command, list(request.pose), request.width,
+                                          request.speed, request.force)
+            response.success, response.message = True, request.command
+        except HardwareError as exc:
+            state = {"pose": self.hardware.pose, "width": self.hardware.width}
+            response.success, response.message = False, str(exc)
+        response.pose = [float(v) for v in state["pose"]]
+        response.width = float(state["width"])
+        if self.render_fingers and self.mode == "sim" and request.command == "move":
+            self._render(fingers=(self.hardware.pose, self.hardware.width))
+        return response
+
+    def reset(self, request, response):
+        self.resets = getattr(self, "resets", 0) + 1       # a new variation on each reset
+        self.sim.reset(self.seed + self.resets, jitter=self.reset_jitter)
+        self._render()
+        response.success, response.message = True, "fresh clay block"
+        return response
+
+
+def main(argv=None):
+    raise SystemExit(run_node(FakeHardware, argv))
+
+
+if __name__ == "__main__":
+    main()

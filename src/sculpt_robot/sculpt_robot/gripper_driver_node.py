@@ -1,0 +1,166 @@
+"""gripper_driver: sculpt_msgs/action/ExecuteGrasp on /sculpt/execute_grasp.
+
+One goal at a time (others are rejected, with the reason logged); feedback per phase; cancel is
+a safe abort (fingers open, retreat); e-stop (/sculpt/estop, std_srvs/Trigger) stops motion at
+once and refuses goals until /sculpt/reset_estop. Grasps outside the workspace limits of the
+cell config are aborted with the limit they break, whoever sends them. The plan comes from
+sculpt_robot.motion; the backend (sim: fake_hardware, franky: a Franka) executes its steps.
+"""
+from __future__ import annotations
+
+import threading
+import time
+
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.node import Node
+from sculpt_msgs.action import ExecuteGrasp
+from std_srvs.srv import Trigger
+import yaml
+
+from sculpt_msgs_py.grasp import grasp_to_vector
+from sculpt_msgs_py.paths import config_path
+from sculpt_msgs_py.runtime import run_node
+
+from .backends import BackendError
+from .motion import GraspRejected, Limits, abort_plan, plan_grasp
+
+
+class GripperDriver(Node):
+    def __init__(self):
+        super().__init__("gripper_driver")
+        p = self.declare_parameter
+        cell_file = p("cell_config", "cell.yaml").value
+        backend = p("backend", "sim").value
+        hardware_service = p("hardware_service", "/sim/hardware").value
+        robot_ip = p("robot_ip", "172.16.0.2").value
+        timeout = p("command_timeout", 60.0).value
+        with open(config_path(cell_file)) as f:
+            self.limits = Limits.from_cell(yaml.safe_load(f))
+        self.hw_group = ReentrantCallbackGroup()
+        if backend == "sim":
+            from .backends import RosHardwareBackend
+            self.backend = RosHardwareBackend(self, hardware_service, self.hw_group, timeout)
+        elif backend == "franky":
+            from .backends import FrankyBackend
+            self.backend = FrankyBackend(robot_ip, self.limits.max_speed)
+        else:
+            raise ValueError(f"parameter backend must be 'sim' or 'franky', got {backend!r}")
+        self.pose = (*self.limits.observation_pose, 0.0)
+        self.busy = threading.Lock()
+        self.estopped = threading.Event()
+        self.server = ActionServer(self, ExecuteGrasp, "/sculpt/execute_grasp", self.execute,
+                                   goal_callback=self.on_goal, cancel_callback=self.on_cancel,
+                                   callback_group=ReentrantCallbackGroup())
+        services = MutuallyExclusiveCallbackGroup()
+        self.create_service(Trigger, "/sculpt/estop", self.estop, callback_group=services)
+        self.create_service(Trigger, "/sculpt/reset_estop", self.reset_estop,
+                            callback_group=services)
+        self.get_logger().info(f"gripper driver ({backend} backend) on /sculpt/execute_grasp")
+
+    def on_goal(self, goal_request):
+        if self.estopped.is_set():
+            self.get_logger().warning("rejecting grasp: e-stop is active "
+                                      "(call /sculpt/reset_estop)")
+            return GoalResponse.REJECT
+        if self.busy.locked():
+            self.get_logger().warning("rejecting grasp: another grasp is executing")
+            return GoalResponse.REJECT
+        return GoalResponse.ACCEPT
+
+    def on_cancel(self, _):
+        return CancelResponse.ACCEPT
+
+    def _run(self, steps, goal_handle=None, start_progress=0.0):
+        for i, step in enumerate(steps):
+            if goal_handle is not None:
+                if goal_handle.is_cancel_requested:
+                    return "canceled"
+                goal_handle.publish_feedback(ExecuteGrasp.Feedback(
+                    phase=step.phase, progress=float(start_progress + i / len(steps))))
+            if self.estopped.is_set():
+                return "e-stop"
+            if step.command == "wait":
+                deadline = time.monotonic() + step.duration
+                while time.monotonic() < deadline:
+                    if self.estopped.is_set():
+                        return "e-stop"
+                    if goal_handle is not None and goal_handle.is_cancel_requested:
+                        return "canceled"
+                    time.sleep(0.01)
+                continue
+            pose, _ = self.backend.command(step.command, step.pose, step.width, step.speed,
+                                           step.force)
+            self.pose = tuple(pose)
+        return None
+
+    def execute(self, goal_handle):
+        t0 = time.monotonic()
+        result = ExecuteGrasp.Result()
+        if not self.busy.acquire(blocking=False):
+            goal_handle.abort()
+            result.message = "another grasp is executing"
+            return result
+        try:
+            grasp = grasp_to_vector(goal_handle.request.grasp)
+            try:
+                plan = plan_grasp(grasp, self.limits, goal_handle.request.speed_scale)
+            except GraspRejected as exc:
+                goal_handle.abort()
+                result.message = f"rejected: {exc}"
+                self.get_logger().warning(result.message)
+                return result
+            try:
+                stopped = self._run(plan, goal_handle)
+            except BackendError as exc:
+                stopped = f"hardware error: {exc}"
+            if self.estopped.is_set():
+                stopped = "e-stop"          # stay where the stop left the arm
+            if stopped == "canceled":
+                self._safe_abort()
+                goal_handle.canceled()
+                result.message = "canceled: fingers opened and retreated"
+            elif stopped is not None:
+                if stopped != "e-stop":
+                    self._safe_abort()
+                goal_handle.abort()
+                result.message = "e-stop: motion stopped" if stopped == "e-stop" else stopped
+            else:
+                goal_handle.publish_feedback(ExecuteGrasp.Feedback(phase="retreat", progress=1.0))
+                goal_handle.succeed()
+                result.success = True
+                result.message = "executed"
+            result.duration = time.monotonic() - t0
+            return result
+        finally:
+            self.busy.release()
+
+    def _safe_abort(self):
+        try:
+            self._run(abort_plan(self.pose[:4], self.limits))
+        except BackendError as exc:
+            self.get_logger().error(f"safe abort failed: {exc}")
+
+    def estop(self, request, response):
+        self.estopped.set()
+        try:
+            self.backend.command("stop")
+        except BackendError as exc:
+            self.get_logger().error(f"e-stop: {exc}")
+        self.get_logger().warning("E-STOP: motion stopped; goals refused until "
+                                  "/sculpt/reset_estop")
+        response.success, response.message = True, "e-stop active"
+        return response
+
+    def reset_estop(self, request, response):
+        self.estopped.clear()
+        response.success, response.message = True, "e-stop cleared"
+        return response
+
+
+def main(argv=None):
+    raise SystemExit(run_node(GripperDriver, argv))
+
+
+if __name__ == "__main__":
+    main()

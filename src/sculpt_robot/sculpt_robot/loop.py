@@ -1,0 +1,101 @@
+"""The closed sculpting loop, independent of ROS: capture -> predict -> execute, until the
+policy says done, ``max_grasps``, or the Chamfer distance to the goal is under a threshold.
+
+The node (sculpt_loop) passes ROS clients as the three callables; evaluation passes the
+simulated cell directly. Each capture asks for a cloud taken *after* the last grasp ended
+(the gripper occludes the clay during a grasp), and the previous executed grasp is fed back
+to the policy (the reference code never updates it).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from sculpt_policy.metrics import all_metrics, chamfer
+
+
+class LoopAborted(RuntimeError):
+    """A step failed (capture, prediction or execution); the message says which and why."""
+
+
+@dataclass
+class LoopSettings:
+    max_grasps: int = 15
+    replan_each_grasp: bool = False      # False: execute the whole predicted chunk
+    cd_threshold: float = 0.0            # stop when CD to the goal < this (0 = off)
+    max_empty_predictions: int = 2       # a policy that returns no grasp and no stop token
+
+
+@dataclass
+class GraspRecord:
+    index: int
+    grasp: np.ndarray
+    chamfer: float
+    inference_time: float
+    seconds: float
+    state_after: np.ndarray
+
+
+@dataclass
+class LoopResult:
+    grasps: list = field(default_factory=list)
+    final_state: np.ndarray | None = None
+    initial_state: np.ndarray | None = None
+    metrics: dict = field(default_factory=dict)
+    stop_reason: str = ""
+
+
+def sculpt(goal: np.ndarray, capture: Callable, predict: Callable, execute: Callable,
+           settings: LoopSettings, on_grasp: Callable | None = None,
+           cancelled: Callable[[], bool] = lambda: False, with_emd: bool = True) -> LoopResult:
+    """capture(not_before_ns) -> (N, 3); predict(state, goal, previous) -> Prediction;
+    execute(grasp) -> end time (ns, the clock capture compares with)."""
+    result = LoopResult()
+    state = capture(0)
+    result.initial_state = state
+    previous = None
+    last_end = 0
+    empty = 0
+    while True:
+        if len(result.grasps) >= settings.max_grasps:
+            result.stop_reason = f"max_grasps ({settings.max_grasps})"
+            break
+        if settings.cd_threshold > 0 and chamfer(state, goal) < settings.cd_threshold:
+            result.stop_reason = f"chamfer below {settings.cd_threshold}"
+            break
+        if cancelled():
+            result.stop_reason = "canceled"
+            break
+        pred = predict(state, goal, previous)
+        chunk = pred.grasps if not settings.replan_each_grasp else pred.grasps[:1]
+        if len(chunk) == 0:
+            if pred.done:
+                result.stop_reason = "policy done"
+                break
+            empty += 1
+            if empty >= settings.max_empty_predictions:
+                raise LoopAborted("the policy returned no grasp and no stop token "
+                                  f"{empty} times in a row")
+            continue
+        empty = 0
+        for grasp in chunk:
+            if len(result.grasps) >= settings.max_grasps or cancelled():
+                break
+            t0 = time.monotonic()
+            last_end = execute(np.asarray(grasp, dtype=np.float64))
+            previous = np.asarray(grasp, dtype=np.float64)
+            state = capture(last_end)
+            record = GraspRecord(len(result.grasps) + 1, previous, chamfer(state, goal),
+                                 float(pred.inference_time), time.monotonic() - t0, state)
+            result.grasps.append(record)
+            if on_grasp is not None:
+                on_grasp(record)
+        if pred.done and len(chunk) == len(pred.grasps):
+            result.stop_reason = "policy done"
+            break
+    result.final_state = state
+    result.metrics = all_metrics(state, goal, with_emd=with_emd)
+    return result

@@ -1,0 +1,208 @@
+"""SculptDiff policy: modules, normaliser, augmentation, checkpoints, and a tiny model that
+overfits a few demonstrations."""
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from sculpt_policy.checkpoint import load_checkpoint, save_checkpoint
+from sculpt_policy.data import DemoDataset, chunk_with_stop, rotate_about, rotate_actions
+from sculpt_policy.dataset import Demo, read_demos, write_demo
+from sculpt_policy.diffusion import NoiseSchedule, squared_cosine_betas
+from sculpt_policy.inference import DiffusionPredictor, split_chunk
+from sculpt_policy.normalizer import MinMaxNormalizer
+from sculpt_policy.pointbert import (EncoderConfig, PointBERT, farthest_point_sample,
+                                     load_pointbert_checkpoint)
+from sculpt_policy.policy import PolicyConfig, SculptDiffPolicy
+from sculpt_policy.train import train
+from sculpt_policy.unet import ConditionalUnet1D
+
+TINY = {"name": "tiny", "num_points": 128, "horizon": 4,
+        "encoder": {"num_group": 8, "group_size": 16, "encoder_dims": 32,
+                    "pointnet_dims": [16, 32, 32], "trans_dim": 32, "depth": 1,
+                    "num_heads": 2, "head_dims": [64, 32], "drop_path": 0.0},
+        "down_dims": [32, 64], "kernel_size": 3, "n_groups": 4, "step_embed_dim": 16,
+        "train_steps": 100, "sampler": "ddim", "inference_steps": 10, "cloud_scale": 0.1}
+CENTRE = (0.6, 0.0)
+
+
+def tiny_policy(seed=0):
+    torch.manual_seed(seed)
+    norm = MinMaxNormalizer([0.55, -0.05, 0.11, -1.6, 0.0, -1], [0.65, 0.05, 0.15, 1.6, 0.08, 1])
+    return SculptDiffPolicy(PolicyConfig.from_dict(TINY), norm)
+
+
+def test_fps_spreads_points_and_runs_batched():
+    pts = torch.rand(3, 500, 3)
+    idx = farthest_point_sample(pts, 16)
+    assert idx.shape == (3, 16) and all(len(set(r.tolist())) == 16 for r in idx)
+    chosen = pts[0, idx[0]]
+    random = pts[0, torch.randperm(500)[:16]]
+    assert torch.pdist(chosen).min() > torch.pdist(random).min()
+
+
+def test_encoder_and_unet_shapes_and_gradients():
+    enc = PointBERT(EncoderConfig(**TINY["encoder"]))
+    x = torch.rand(2, 128, 3, requires_grad=True)
+    z = enc(x)
+    assert z.shape == (2, 32)
+    z.sum().backward()
+    assert x.grad is not None and all(p.grad is not None for p in enc.parameters()
+                                      if p.requires_grad)
+    net = ConditionalUnet1D(6, 10, [32, 64], 3, 4, 16)
+    out = net(torch.rand(5, 4, 6), torch.randint(0, 100, (5,)), torch.rand(5, 10))
+    assert out.shape == (5, 4, 6)
+    # The paper preset builds, with the paper's sizes.
+    paper = PointBERT(EncoderConfig())
+    assert paper.head[0].in_features == 768 and paper.head[-1].out_features == 512
+
+
+def test_schedule_is_squared_cosine_and_noise_is_consistent():
+    betas = squared_cosine_betas(100)
+    assert betas.shape == (100,) and (betas > 0).all() and betas.max() <= 0.999
+    s = NoiseSchedule(100)
+    x0, eps = torch.ones(2, 4, 6), torch.zeros(2, 4, 6)
+    t = torch.tensor([0, 99])
+    noisy = s.add_noise(x0, eps, t)
+    np.testing.assert_allclose(noisy[:, 0, 0], s.alpha_bar[t].sqrt().float(), rtol=1e-5)
+
+
+def test_normalizer_round_trip_and_constant_dims():
+    data = np.array([[0.5, 1.0, 3.0], [0.7, 1.0, 5.0]])
+    n = MinMaxNormalizer.fit(data)
+    y = n.normalize(data)
+    np.testing.assert_allclose(y[:, 0], [-1, 1]) and np.testing.assert_allclose(y[:, 1], [0, 0])
+    np.testing.assert_allclose(n.denormalize(y), data)
+    n2 = MinMaxNormalizer.from_dict(n.to_dict())
+    np.testing.assert_allclose(n2.denormalize(torch.tensor(y)).numpy(), data)
+
+
+def test_rotation_keeps_the_grasp_on_the_same_clay_point():
+    rng = np.random.default_rng(0)
+    state = (rng.normal(0, 0.02, (300, 3)) + [0.6, 0.0, 0.12]).astype(np.float32)
+    k = 17
+    action = np.array([[*state[k, :2], 0.12, 0.3, 0.02]])
+    for deg in (1, 90, 181, 359):
+        a = math.radians(deg)
+        rs, ra = rotate_about(state, CENTRE, a), rotate_actions(action, CENTRE, a)
+        np.testing.assert_allclose(ra[0, :2], rs[k, :2], atol=1e-6)
+        assert -math.pi / 2 <= ra[0, 3] < math.pi / 2
+        # yaw turned by the same angle, modulo the gripper's half turn
+        assert abs(math.sin(ra[0, 3] - 0.3 - a)) < 1e-6
+        np.testing.assert_allclose(rs[:, 2], state[:, 2])
+
+
+def test_chunks_pad_with_last_action_and_stop_flag():
+    acts = np.arange(15, dtype=float).reshape(3, 5)
+    c = chunk_with_stop(acts, 1, 4)
+    np.testing.assert_array_equal(c[:, 5], [-1, -1, 1, 1])
+    np.testing.assert_array_equal(c[2:, :5], [acts[2], acts[2]])
+    grasps, done = split_chunk(c)
+    assert len(grasps) == 2 and done
+
+
+def toy_demos(n_demos=2, steps=3, seed=0):
+    """States that differ (a block growing along x) with one distinct action per state."""
+    rng = np.random.default_rng(seed)
+    demos = []
+    for d in range(n_demos):
+        states = []
+        for j in range(steps + 1):
+            half = np.array([0.02 + 0.006 * j, 0.02, 0.015 + 0.004 * d])
+            states.append((rng.uniform(-half, half, (256, 3)) + [0.6, 0.0, 0.125])
+                          .astype(np.float32))
+        actions = np.array([[0.6 + 0.01 * (j - 1), 0.005 * d, 0.12, 0.4 * (j - 1), 0.02 + 0.01 * j]
+                            for j in range(steps)])
+        demos.append(Demo("Toy", "Train", f"Trajectory{d}", np.stack(states), actions,
+                          states[-1]))
+    return demos
+
+
+def test_tiny_model_overfits_a_few_demos(tmp_path):
+    demos = toy_demos()
+    cfg = {"policy": TINY, "train": {"batch_size": 16, "lr": 3e-3, "weight_decay": 1e-6,
+                                     "warmup_steps": 20, "steps": 1000, "ema_power": 0.75,
+                                     "val_every": 1000, "save_every": 1000, "seed": 0}}
+    # No rotation augmentation for the overfit check: DemoDataset(augment=False) via Test split.
+    for d in demos:
+        d.split = "Train"
+    import sculpt_policy.train as tr
+    orig = tr.DemoDataset
+
+    def no_aug(*a, **k):
+        k["augment"] = False
+        return orig(*a, **k)
+    tr.DemoDataset = no_aug
+    try:
+        summary = train(cfg, "toy", tmp_path / "ckpt", device="cpu", progress=False,
+                        demos=demos)
+    finally:
+        tr.DemoDataset = orig
+    assert summary["loss"] < 0.08, summary
+    pred = DiffusionPredictor(tmp_path / "ckpt")
+    errors, nearest_is_own = [], []
+    all_actions = np.concatenate([d.actions for d in demos])
+    for d in demos:
+        for j in range(len(d.actions)):
+            prev = d.actions[j - 1] if j else None
+            p = pred.predict(d.states[j], d.goal, prev, seed=1)
+            errors.append(np.abs(p.chunk[0, :5] - d.actions[j])[[0, 1, 4]].max())
+            dist = np.abs(all_actions - p.chunk[0, :5])[:, [0, 1, 4]].max(axis=1)
+            nearest_is_own.append(np.allclose(all_actions[dist.argmin()], d.actions[j]))
+    # Every demonstrated state gets its own demo's action (not another state's), within
+    # 1.5 cm on x, y and width (demo actions are 5-10 mm apart in each).
+    assert all(nearest_is_own), (errors, nearest_is_own)
+    assert max(errors) < 0.015, errors
+    log = (tmp_path / "ckpt" / "train_log.csv").read_text().splitlines()
+    assert log[0] == "step,loss,val_loss,lr,seconds" and len(log) == 1001
+
+
+def test_checkpoint_save_load_gives_identical_predictions(tmp_path):
+    policy = tiny_policy().eval()
+    save_checkpoint(tmp_path / "c", policy, meta={"note": "test"})
+    loaded, meta = load_checkpoint(tmp_path / "c")
+    assert meta == {"note": "test"}
+    s = torch.rand(1, 128, 3) * 0.05 + torch.tensor([0.6, 0, 0.12])
+    prev = torch.zeros(1, 6)
+    a = policy.sample(s, s, prev, torch.Generator().manual_seed(3))
+    b = loaded.sample(s, s, prev, torch.Generator().manual_seed(3))
+    torch.testing.assert_close(a, b)
+    with pytest.raises(FileNotFoundError):
+        load_checkpoint(tmp_path / "nothing")
+
+
+def test_official_pointbert_checkpoint_layout_loads(tmp_path):
+    enc = PointBERT(EncoderConfig(**TINY["encoder"]))
+    other = PointBERT(EncoderConfig(**TINY["encoder"]))
+    weights = {f"module.transformer_q.{k}": v.clone() + 1.0 for k, v in
+               other.state_dict().items() if not k.startswith("head.")}
+    weights["module.transformer_q.cls_head_finetune.0.weight"] = torch.zeros(3)
+    torch.save({"base_model": weights, "epoch": 300}, tmp_path / "Point-BERT.pth")
+    report = load_pointbert_checkpoint(enc, tmp_path / "Point-BERT.pth")
+    assert "blocks.blocks.0.attn.qkv.weight" in report["loaded"]
+    assert "cls_token" in report["loaded"] and "encoder.first_conv.0.weight" in report["loaded"]
+    assert all(k.startswith("head.") for k in report["missing"]) and report["missing"]
+    assert report["unexpected"] == ["cls_head_finetune.0.weight"]
+    torch.testing.assert_close(enc.cls_token, other.cls_token + 1.0)
+
+
+def test_dataset_layout_round_trip(tmp_path):
+    demo = toy_demos(1)[0]
+    write_demo(tmp_path, "X", "Train", 0, demo.states, demo.actions)
+    np.save(tmp_path / "X" / "goal.npy", demo.goal)
+    (read,) = read_demos(tmp_path)
+    np.testing.assert_allclose(read.actions, demo.actions)
+    np.testing.assert_array_equal(read.states, demo.states)
+    raw = np.load(tmp_path / "X" / "Train" / "Trajectory0" / "action1.npy")
+    assert raw[3] == pytest.approx(math.degrees(demo.actions[1, 3]))   # rz in degrees on disk
+
+
+def test_dataset_items_are_normalised_and_augmented():
+    demos = toy_demos()
+    norm = MinMaxNormalizer([0.5, -0.1, 0.1, -1.6, 0.0, -1], [0.7, 0.1, 0.2, 1.6, 0.08, 1])
+    ds = DemoDataset(demos, norm, 4, 128, CENTRE, augment=True)
+    assert len(ds) == 360 * 6
+    s, g, prev, chunk = ds[5]
+    assert s.shape == (128, 3) and chunk.shape == (4, 6) and prev.shape == (6,)
+    assert (chunk.abs() <= 1.0001).all() and prev.abs().sum() == 0      # step 0: no previous
