@@ -10,4 +10,7 @@ fake_hardware:
     time_scale: 0.0             # motion time = distance / speed x this (1.0 = real speed)
     render_fingers: false       # re-render with the fingers in view after each move
     bag: ""                     # replay mode: a rosbag2 directory
+    camera_resolution: 640x480  # D415 depth mode: 640x480 | 848x480 | 424x240
+    camera_max_range: 3.0       # m, like realsense-ros threshold_filter.max_distance
+    organized: true             # true: H x W with NaN holes; false: valid points only (realsense-ros default)
     hardware_service: /sim/hardware

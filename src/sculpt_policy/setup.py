@@ -21,7 +21,6 @@ setup(
             "policy_server = sculpt_policy.server_node:main",
             "sculpt-train = sculpt_policy.train:main",
             "sculpt-bench-policy = sculpt_policy.bench:main",
-            "sculpt-eval = sculpt_policy.evaluate:main",
         ],
     },
 )

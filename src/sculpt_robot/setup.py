@@ -24,6 +24,7 @@ setup(
             "sculpt-gen-demos = sculpt_robot.demos:main",
             "sculpt-render = sculpt_robot.render:main",
             "sculpt-demo = sculpt_robot.demo:main",
+            "sculpt-eval = sculpt_robot.evaluate:main",
             "bringup = sculpt_robot.bringup:main",
         ],
     },

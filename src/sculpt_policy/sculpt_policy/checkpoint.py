@@ -11,7 +11,7 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from .normalizer import MinMaxNormalizer
-from .policy import PolicyConfig, SculptDiffPolicy
+from .policy import PolicyConfig, SculptDiffPolicy, build_policy
 
 
 def _atomic(path: Path, write) -> None:
@@ -45,8 +45,8 @@ def load_checkpoint(path, device="cpu") -> tuple[SculptDiffPolicy, dict]:
     if not (path / "config.json").is_file():
         raise FileNotFoundError(f"{path} is not a checkpoint directory (no config.json)")
     doc = json.loads((path / "config.json").read_text())
-    policy = SculptDiffPolicy(PolicyConfig.from_dict(doc["policy"]),
-                              MinMaxNormalizer.from_dict(doc["normalizer"]))
+    policy = build_policy(PolicyConfig.from_dict(doc["policy"]),
+                          MinMaxNormalizer.from_dict(doc["normalizer"]))
     policy.load_state_dict(load_file(path / "model.safetensors", device=str(device)))
     return policy.to(device).eval(), doc.get("meta", {})
 

@@ -40,6 +40,12 @@ class PolicyConfig:
     sampler: str = "ddim"
     inference_steps: int = 8
     cloud_scale: float = 0.1
+    kind: str = "diffusion"          # diffusion | act (the ACT baseline, sculpt_policy.act)
+    act_dim: int = 128
+    act_layers: int = 2
+    act_heads: int = 4
+    act_latent: int = 32
+    act_kl_weight: float = 10.0
 
     @classmethod
     def from_dict(cls, d: dict) -> "PolicyConfig":
@@ -59,6 +65,16 @@ def normalise_clouds(state: torch.Tensor, goal: torch.Tensor, scale: float):
     """Centre both (B, N, 3) clouds on the state's centroid, divide by a fixed scale."""
     centre = state.mean(dim=1, keepdim=True)
     return (state - centre) / scale, (goal - centre) / scale
+
+
+def build_policy(cfg: PolicyConfig, normalizer: MinMaxNormalizer) -> nn.Module:
+    """The model a config names: the diffusion policy or the ACT baseline."""
+    if cfg.kind == "act":
+        from .act import ACTPolicy
+        return ACTPolicy(cfg, normalizer)
+    if cfg.kind != "diffusion":
+        raise ValueError(f"policy kind must be 'diffusion' or 'act', got {cfg.kind!r}")
+    return SculptDiffPolicy(cfg, normalizer)
 
 
 class SculptDiffPolicy(nn.Module):

@@ -1,7 +1,8 @@
 """Policies by spec, for policy_server and sculpt-eval.
 
-  <checkpoint dir>        the diffusion policy (a directory written by sculpt-train)
+  <checkpoint dir>        the diffusion policy or ACT (a directory written by sculpt-train)
   heuristic[:radial|linear]
+  vinn:<checkpoint dir>:<dataset dir>   nearest neighbours in that checkpoint's latent space
 """
 from __future__ import annotations
 
@@ -22,6 +23,12 @@ def make_predictor(spec: str, device: str = "cpu"):
     if kind == "heuristic":
         from .heuristic import HeuristicPolicy
         return HeuristicPolicy(arg or "radial")
+    if kind == "vinn":
+        ckpt, sep, data = arg.partition(":")
+        if not sep:
+            raise ValueError(f"policy {spec!r}: vinn needs vinn:<checkpoint>:<dataset>")
+        from .vinn import VINNPolicy
+        return VINNPolicy(resolve_model_path(ckpt), resolve_model_path(data))
     from .inference import DiffusionPredictor
     path = resolve_model_path(spec)
     if not (path / "config.json").is_file():

@@ -28,7 +28,7 @@ from .checkpoint import load_training_state, save_checkpoint
 from .data import DemoDataset, all_action_rows
 from .dataset import read_demos
 from .normalizer import MinMaxNormalizer
-from .policy import PolicyConfig, SculptDiffPolicy
+from .policy import PolicyConfig, build_policy
 
 SHAPE_DIRS = {"x": "X", "line": "Line", "cone": "Cone"}
 
@@ -115,7 +115,7 @@ def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=Tr
         normalizer = MinMaxNormalizer.from_dict(state["normalizer"])
     else:
         normalizer = MinMaxNormalizer.fit(all_action_rows(train_demos, centre), margin=0.02)
-    model = SculptDiffPolicy(pcfg, normalizer).to(dev)
+    model = build_policy(pcfg, normalizer).to(dev)
     ema = EMA(model, float(tcfg.get("ema_power", 0.75)))
     opt = torch.optim.AdamW(model.parameters(), lr=float(tcfg["lr"]),
                             weight_decay=float(tcfg["weight_decay"]))

@@ -21,25 +21,36 @@ class BackendError(RuntimeError):
 class RosHardwareBackend:
     def __init__(self, node, service: str, callback_group, timeout: float = 60.0):
         from sculpt_msgs.srv import HardwareCommand
-        self.srv_type = HardwareCommand
+        from std_srvs.srv import Trigger
+        self.srv_type, self.trigger = HardwareCommand, Trigger
         self.client = node.create_client(HardwareCommand, service, callback_group=callback_group)
+        # Stops go through their own service so they overtake a motion in progress.
+        self.stop_client = node.create_client(Trigger, service + "/stop",
+                                              callback_group=callback_group)
         self.service, self.timeout = service, timeout
 
     def wait_ready(self, timeout: float) -> bool:
         return self.client.wait_for_service(timeout_sec=timeout)
 
+    def _wait(self, future, what: str, timeout: float):
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(timeout):
+            raise BackendError(f"hardware '{what}' got no answer within {timeout} s")
+        return future.result()
+
     def command(self, command, pose=(), width=0.0, speed=0.0, force=0.0):
-        if not self.client.service_is_ready():
+        if command == "stop":
+            if not self.stop_client.service_is_ready():
+                raise BackendError(f"hardware stop service {self.service}/stop is not available")
+            self._wait(self.stop_client.call_async(self.trigger.Request()), "stop", 5.0)
+            return [], 0.0
+        if not self.client.service_is_ready() and \
+                not self.client.wait_for_service(timeout_sec=min(self.timeout, 30.0)):
             raise BackendError(f"hardware service {self.service} is not available")
         req = self.srv_type.Request(command=command, pose=[float(v) for v in pose],
                                     width=float(width), speed=float(speed), force=float(force))
-        done = threading.Event()
-        future = self.client.call_async(req)
-        future.add_done_callback(lambda _: done.set())
-        if not done.wait(self.timeout):
-            self.client.remove_pending_request(future)
-            raise BackendError(f"hardware '{command}' got no answer within {self.timeout} s")
-        resp = future.result()
+        resp = self._wait(self.client.call_async(req), command, self.timeout)
         if resp is None or not resp.success:
             raise BackendError(f"hardware '{command}' failed: "
                                f"{resp.message if resp else 'no response'}")

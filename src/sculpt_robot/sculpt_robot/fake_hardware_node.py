@@ -28,6 +28,13 @@ from sculpt_msgs_py.point_cloud2 import arrays_to_cloud
 from sculpt_msgs_py.runtime import run_node
 
 from .bag import episode_states
+
+# D415 depth stream modes: intrinsics (principal point at the centre).
+D415_DEPTH_MODES = {
+    "640x480": {"width": 640, "height": 480, "fx": 615.0, "fy": 615.0, "cx": 320.0, "cy": 240.0},
+    "848x480": {"width": 848, "height": 480, "fx": 623.0, "fy": 623.0, "cx": 424.0, "cy": 240.0},
+    "424x240": {"width": 424, "height": 240, "fx": 311.5, "fy": 311.5, "cx": 212.0, "cy": 120.0},
+}
 from .hardware import HardwareError, SimHardware
 
 
@@ -45,12 +52,20 @@ class FakeHardware(Node):
         backend = p("backend", "voxel").value
         bag = p("bag", "").value
         hardware_service = p("hardware_service", "/sim/hardware").value
+        resolution = p("camera_resolution", "640x480").value
+        max_range = p("camera_max_range", 3.0).value
+        self.organized = p("organized", True).value
         if self.mode not in ("sim", "replay"):
             raise ValueError(f"parameter mode must be 'sim' or 'replay', got {self.mode!r}")
         if rate <= 0:
             raise ValueError("parameter camera_rate must be > 0")
         with open(config_path(cell_file)) as f:
             self.cell_raw = yaml.safe_load(f)
+        if resolution not in D415_DEPTH_MODES:
+            raise ValueError(f"parameter camera_resolution must be one of "
+                             f"{sorted(D415_DEPTH_MODES)}, got {resolution!r}")
+        self.cell_raw["camera_model"].update(D415_DEPTH_MODES[resolution],
+                                             max_range=float(max_range))
         self.cams = self.cell_raw["cameras"]
         self.pubs = [self.create_publisher(PointCloud2, c["topic"], qos_profile_sensor_data)
                      for c in self.cams]
@@ -59,7 +74,9 @@ class FakeHardware(Node):
         if self.mode == "sim":
             from .cell import load_cell
             from .sim_cell import SimCell
-            self.sim = SimCell(load_cell(cell_file), backend=backend, seed=self.seed)
+            cell = load_cell(cell_file)
+            cell.raw["camera_model"].update(self.cell_raw["camera_model"])
+            self.sim = SimCell(cell, backend=backend, seed=self.seed)
             self.hardware = SimHardware(self.cell_raw, self._squeeze_sim, time_scale)
             self._render()
             self.create_service(Trigger, "/sim/reset", self.reset,
@@ -73,9 +90,12 @@ class FakeHardware(Node):
             self.state_index = 0
             self.hardware = SimHardware(self.cell_raw, self._squeeze_replay, time_scale)
             self._load_recorded(0)
-        # Reentrant: 'stop' must get through while a 'move' is in progress.
         self.create_service(HardwareCommand, hardware_service, self.command,
                             callback_group=ReentrantCallbackGroup())
+        # A stop must get through while a move is in progress: its own service and group
+        # (rclpy does not run two requests of one service at once).
+        self.create_service(Trigger, hardware_service + "/stop", self.stop,
+                            callback_group=MutuallyExclusiveCallbackGroup())
         self.create_timer(1.0 / rate, self.publish, callback_group=MutuallyExclusiveCallbackGroup())
         self.get_logger().info(f"fake hardware in {self.mode} mode; cameras at {rate} Hz, "
                                f"hardware on {hardware_service}")
@@ -86,8 +106,12 @@ class FakeHardware(Node):
         frames = []
         for cam, model in zip(self.cams, self.sim.cameras):
             xyz, rgb = views[cam["name"]]
-            frames.append(arrays_to_cloud(xyz, cam["frame_id"], 0, rgb=rgb,
-                                          organized_width=model.model.width))
+            if self.organized:
+                frames.append(arrays_to_cloud(xyz, cam["frame_id"], 0, rgb=rgb,
+                                              organized_width=model.model.width))
+            else:       # realsense-ros's default: an unordered cloud of the valid points
+                valid = np.isfinite(xyz[:, 0])
+                frames.append(arrays_to_cloud(xyz[valid], cam["frame_id"], 0, rgb=rgb[valid]))
         with self._frames_lock:
             self.frames = frames
 
@@ -130,6 +154,11 @@ class FakeHardware(Node):
         response.width = float(state["width"])
         if self.render_fingers and self.mode == "sim" and request.command == "move":
             self._render(fingers=(self.hardware.pose, self.hardware.width))
+        return response
+
+    def stop(self, request, response):
+        self.hardware.stop()
+        response.success, response.message = True, "stopped"
         return response
 
     def reset(self, request, response):

@@ -143,6 +143,7 @@ class GripperDriver(Node):
 
     def estop(self, request, response):
         self.estopped.set()
+        self.get_logger().warning("E-STOP requested")
         try:
             self.backend.command("stop")
         except BackendError as exc:

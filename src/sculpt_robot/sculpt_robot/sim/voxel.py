@@ -167,44 +167,50 @@ class VoxelClay:
 
     # --- observation -------------------------------------------------------------------
     def surface(self, samples_per_face: int = 2):
-        """Points and outward normals on the exposed voxel faces (the stage face excluded).
-
-        ``samples_per_face`` = s puts s x s points on every face.
-        """
-        occ = self.occ
-        pad = np.pad(occ, 1, constant_values=False)
-        pad[:, :, 0] = True       # the stage under the bottom layer hides the bottom faces
-        h = self.cfg.voxel
-        offsets = (np.arange(samples_per_face) + 0.5) / samples_per_face - 0.5
-        uu, vv = np.meshgrid(offsets, offsets, indexing="ij")
-        uu, vv = uu.ravel(), vv.ravel()
-        pts, normals = [], []
-        for axis in range(3):
-            for sign in (-1, 1):
-                shifted = np.roll(pad, -sign, axis=axis)[1:-1, 1:-1, 1:-1]
-                exposed = occ & ~shifted
-                ijk = np.argwhere(exposed)
-                if ijk.size == 0:
-                    continue
-                centre = self.origin + (ijk + 0.5) * h
-                centre[:, axis] += sign * h / 2
-                others = [a for a in range(3) if a != axis]
-                face = np.repeat(centre, uu.size, axis=0)
-                face[:, others[0]] += np.tile(uu, len(ijk)) * h
-                face[:, others[1]] += np.tile(vv, len(ijk)) * h
-                normal = np.zeros((len(face), 3))
-                normal[:, axis] = sign
-                pts.append(face)
-                normals.append(normal)
-        return np.concatenate(pts).astype(np.float32), np.concatenate(normals).astype(np.float32)
+        """Points and outward normals on the exposed voxel faces (the stage face excluded)."""
+        return exposed_faces(self.occ, self.origin, self.cfg.voxel, samples_per_face)
 
     def surface_cloud(self, n: int = 2048, seed: int = 0, with_base: bool = True) -> np.ndarray:
         """Ground-truth observation: n points sampled on the clay's surface (+ its base)."""
-        rng = np.random.default_rng(seed)
-        pts, _ = self.surface(samples_per_face=2)
-        if with_base:
-            base = self.occupied_centres()
-            base = base[base[:, 2] < self.origin[2] + self.cfg.voxel]
-            base[:, 2] = self.origin[2]
-            pts = np.concatenate([pts, base.astype(np.float32)])
-        return pts[rng.choice(len(pts), n, replace=len(pts) < n)]
+        return sample_surface(self.occ, self.origin, self.cfg.voxel, n, seed, with_base)
+
+
+def exposed_faces(occ: np.ndarray, origin, h: float, samples_per_face: int = 2):
+    """Points and outward normals on the exposed faces of an occupancy grid whose bottom layer
+    rests on the stage (bottom faces hidden). ``samples_per_face`` = s: s x s points a face."""
+    pad = np.pad(occ, 1, constant_values=False)
+    pad[:, :, 0] = True       # the stage under the bottom layer hides the bottom faces
+    offsets = (np.arange(samples_per_face) + 0.5) / samples_per_face - 0.5
+    uu, vv = np.meshgrid(offsets, offsets, indexing="ij")
+    uu, vv = uu.ravel(), vv.ravel()
+    pts, normals = [], []
+    for axis in range(3):
+        for sign in (-1, 1):
+            shifted = np.roll(pad, -sign, axis=axis)[1:-1, 1:-1, 1:-1]
+            ijk = np.argwhere(occ & ~shifted)
+            if ijk.size == 0:
+                continue
+            centre = origin + (ijk + 0.5) * h
+            centre[:, axis] += sign * h / 2
+            others = [a for a in range(3) if a != axis]
+            face = np.repeat(centre, uu.size, axis=0)
+            face[:, others[0]] += np.tile(uu, len(ijk)) * h
+            face[:, others[1]] += np.tile(vv, len(ijk)) * h
+            normal = np.zeros((len(face), 3))
+            normal[:, axis] = sign
+            pts.append(face)
+            normals.append(normal)
+    return np.concatenate(pts).astype(np.float32), np.concatenate(normals).astype(np.float32)
+
+
+def sample_surface(occ, origin, h: float, n: int, seed: int = 0, with_base: bool = True
+                   ) -> np.ndarray:
+    """n points on the exposed faces (+ the footprint at stage height)."""
+    rng = np.random.default_rng(seed)
+    pts, _ = exposed_faces(occ, origin, h, samples_per_face=2)
+    if with_base:
+        ij = np.argwhere(occ[:, :, 0])
+        base = np.column_stack([origin[0] + (ij[:, 0] + 0.5) * h, origin[1] + (ij[:, 1] + 0.5) * h,
+                                np.full(len(ij), origin[2])])
+        pts = np.concatenate([pts, base.astype(np.float32)])
+    return pts[rng.choice(len(pts), n, replace=len(pts) < n)]

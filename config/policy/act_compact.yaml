@@ -1,0 +1,26 @@
+# The ACT baseline on the compact point-cloud encoder (no temporal aggregation, as the paper).
+policy:
+  name: act_compact
+  kind: act
+  num_points: 512
+  horizon: 4
+  encoder: {num_group: 32, group_size: 16, encoder_dims: 64, pointnet_dims: [32, 64, 64],
+            trans_dim: 128, depth: 4, num_heads: 4, head_dims: [256, 128], drop_path: 0.0}
+  act_dim: 128
+  act_layers: 2
+  act_heads: 4
+  act_latent: 32
+  act_kl_weight: 10.0
+  cloud_scale: 0.1
+train:
+  batch_size: 64
+  lr: 1.0e-4
+  weight_decay: 1.0e-6
+  warmup_steps: 100
+  steps: 1500
+  ema_power: 0.75
+  val_every: 250
+  save_every: 500
+  bf16: false
+  seed: 0
+  shapes: [x, line, cone]

@@ -1,0 +1,191 @@
+"""Benchmarks of the policy (figures printed, nothing asserted).
+
+    sculpt-bench-policy [--runs 30] [--reference-runs 30] [--no-service] [--no-train]
+
+- inference per answer (resample + encode state and goal + denoise), p50/p90: compact and
+  paper with DDIM at their default step counts, and in the same run the reference path
+  (paper preset, 100 DDPM steps, fp32); the ratio paper-DDIM vs reference;
+- the same through the ROS service from a client process (compact);
+- training throughput (samples/s) of both presets on this CPU.
+Weights: models/compact if present, else random (timing does not depend on them).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .checkpoint import save_checkpoint
+from .inference import DiffusionPredictor
+from .normalizer import MinMaxNormalizer
+from .policy import PolicyConfig, SculptDiffPolicy
+from .registry import resolve_model_path
+from .train import load_config
+
+
+def stats(times) -> str:
+    ms = np.asarray(times) * 1e3
+    return f"p50 {np.median(ms):7.1f} ms  p90 {np.percentile(ms, 90):7.1f} ms  (n={len(ms)})"
+
+
+def clouds(seed=0):
+    rng = np.random.default_rng(seed)
+    state = (rng.normal(0, 0.02, (2048, 3)) + [0.6, 0.0, 0.12]).astype(np.float32)
+    goal = (rng.normal(0, 0.02, (2048, 3)) + [0.6, 0.0, 0.12]).astype(np.float32)
+    return state, goal
+
+
+def random_checkpoint(preset: str, root: Path) -> Path:
+    cfg = load_config(f"policy/{preset}.yaml")
+    norm = MinMaxNormalizer([0.52, -0.08, 0.117, -1.57, 0.004, -1],
+                            [0.68, 0.08, 0.2, 1.57, 0.08, 1])
+    return save_checkpoint(root / preset, SculptDiffPolicy(PolicyConfig.from_dict(cfg["policy"]),
+                                                           norm))
+
+
+def time_predictor(pred, runs, **kw):
+    state, goal = clouds()
+    pred.predict(state, goal, None, seed=1, **kw)          # warm-up
+    times = []
+    for i in range(runs):
+        t0 = time.perf_counter()
+        pred.predict(state, goal, None, seed=i + 1, **kw)
+        times.append(time.perf_counter() - t0)
+    return times
+
+
+def train_throughput(preset: str, batch: int, steps: int = 3) -> float:
+    cfg = load_config(f"policy/{preset}.yaml")
+    policy = SculptDiffPolicy(PolicyConfig.from_dict(cfg["policy"]),
+                              MinMaxNormalizer(-np.ones(6), np.ones(6)))
+    opt = torch.optim.AdamW(policy.parameters(), lr=1e-4)
+    n = policy.cfg.num_points
+    s, g = torch.rand(batch, n, 3) * 0.1, torch.rand(batch, n, 3) * 0.1
+    prev, chunk = torch.zeros(batch, 6), torch.rand(batch, policy.cfg.horizon, 6) * 2 - 1
+    times = []
+    for i in range(steps + 1):
+        t0 = time.perf_counter()
+        loss = policy(s, g, prev, chunk)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if i:
+            times.append(time.perf_counter() - t0)
+    return batch / float(np.median(times)), float(np.median(times))
+
+
+def service_latency(checkpoint: Path, runs: int) -> list[float]:
+    """policy_server in its own process, called from this one."""
+    import rclpy
+    from sculpt_msgs.srv import PredictGrasps
+
+    from sculpt_msgs_py.point_cloud2 import arrays_to_cloud
+    env = dict(os.environ, ROS_DOMAIN_ID=str(90 + os.getpid() % 10),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               ROS_LOG_DIR=tempfile.mkdtemp(), OMP_NUM_THREADS="2")
+    exe = Path(sys.executable).parent / "policy_server"
+    server = subprocess.Popen([str(exe), "--ros-args", "-p", f"policies:=['bench={checkpoint}']",
+                               "-p", "torch_threads:=2"], env=env, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    try:
+        rclpy.init(domain_id=int(env["ROS_DOMAIN_ID"]))
+        node = rclpy.create_node("bench_client")
+        client = node.create_client(PredictGrasps, "/sculpt/predict_grasps")
+        if not client.wait_for_service(timeout_sec=120):
+            raise RuntimeError("policy_server did not come up")
+        state, goal = clouds()
+        req = PredictGrasps.Request()
+        req.state = arrays_to_cloud(state, "panda_link0", 1)
+        req.goal = arrays_to_cloud(goal, "panda_link0", 1)
+        times = []
+        for i in range(runs + 1):
+            req.seed = i + 1
+            t0 = time.perf_counter()
+            fut = client.call_async(req)
+            while not fut.done():
+                rclpy.spin_once(node, timeout_sec=0.01)
+            if i:
+                times.append(time.perf_counter() - t0)
+            assert fut.result().success, fut.result().message
+        node.destroy_node()
+        rclpy.try_shutdown()
+        return times
+    finally:
+        server.terminate()
+        server.wait(30)
+
+
+def sampler_quality(checkpoint: Path, data: Path, step_counts=(4, 6, 8, 10, 16, 20),
+                    samples: int = 4) -> None:
+    """Error of the first predicted grasp against the demonstrated one on held-out (Test)
+    demos, for DDIM at several step counts and for DDPM-100 (the reference sampler)."""
+    from .dataset import read_demos
+    demos = [d for d in read_demos(data) if d.split == "Test"]
+    pred = DiffusionPredictor(checkpoint)
+    configs = [("ddim", k) for k in step_counts] + [("ddpm", 100)]
+    for sampler, steps in configs:
+        pos, width, yaw, t = [], [], [], []
+        for d in demos:
+            for j in range(len(d.actions)):
+                prev = d.actions[j - 1] if j else None
+                for k in range(samples):
+                    out = pred.predict(d.states[j], d.goal, prev, seed=1 + k, sampler=sampler,
+                                       steps=steps)
+                    a = out.chunk[0]
+                    pos.append(np.linalg.norm(a[:3] - d.actions[j, :3]))
+                    width.append(abs(a[4] - d.actions[j, 4]))
+                    yaw.append(abs(np.sin(a[3] - d.actions[j, 3])))    # half-turn symmetric
+                    t.append(out.inference_time)
+        print(f"{sampler.upper()}-{steps:<3d}: first-grasp error on {len(demos)} held-out demos:"
+              f" position {np.mean(pos) * 1000:5.1f} mm, width {np.mean(width) * 1000:4.1f} mm,"
+              f" |sin dyaw| {np.mean(yaw):.3f}; {np.median(t) * 1000:6.1f} ms per answer")
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description="Policy benchmarks.")
+    parser.add_argument("--runs", type=int, default=30)
+    parser.add_argument("--reference-runs", type=int, default=30)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--no-service", action="store_true")
+    parser.add_argument("--no-train", action="store_true")
+    parser.add_argument("--quality", type=Path, metavar="DATA_DIR",
+                        help="only compare DDIM step counts with DDPM-100 on held-out demos")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    if args.quality:
+        sampler_quality(resolve_model_path("models/compact"), args.quality)
+        return
+    tmp = Path(tempfile.mkdtemp())
+    shipped = resolve_model_path("models/compact")
+    compact_ckpt = shipped if (shipped / "config.json").exists() else random_checkpoint(
+        "compact", tmp)
+    paper_ckpt = random_checkpoint("paper", tmp)
+    compact = DiffusionPredictor(compact_ckpt)
+    paper = DiffusionPredictor(paper_ckpt)
+    print(f"torch {torch.__version__}, {args.threads} threads; compact weights: {compact_ckpt}")
+    c = time_predictor(compact, args.runs)
+    print(f"compact  DDIM-{compact.policy.cfg.inference_steps:<3d} fp32: {stats(c)}")
+    p = time_predictor(paper, args.runs)
+    print(f"paper    DDIM-{paper.policy.cfg.inference_steps:<3d} fp32: {stats(p)}")
+    r = time_predictor(paper, args.reference_runs, sampler="ddpm")
+    print(f"reference paper DDPM-100 fp32: {stats(r)}")
+    print(f"paper DDIM vs reference DDPM-100: {np.median(r) / np.median(p):.1f}x faster (p50)")
+    if not args.no_service:
+        s = service_latency(compact_ckpt, args.runs)
+        print(f"compact through /sculpt/predict_grasps from a client process: {stats(s)}")
+    if not args.no_train:
+        for preset, batch in (("compact", 64), ("paper", 8)):
+            sps, step = train_throughput(preset, batch)
+            print(f"training {preset:7s}: {sps:6.1f} samples/s ({step:.2f} s per step of "
+                  f"batch {batch})")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,116 @@
+"""Metrics, baselines (heuristic, VINN, ACT) and a small closed-loop evaluation run."""
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+from scipy.optimize import linear_sum_assignment
+from scipy.spatial.distance import cdist
+
+from sculpt_policy.checkpoint import save_checkpoint
+from sculpt_policy.dataset import write_demo
+from sculpt_policy.heuristic import HeuristicPolicy, sector_excess
+from sculpt_policy.inference import DiffusionPredictor
+from sculpt_policy.metrics import chamfer, emd, hausdorff, hausdorff_max
+from sculpt_policy.normalizer import MinMaxNormalizer
+from sculpt_policy.policy import PolicyConfig, build_policy
+from sculpt_policy.vinn import VINNPolicy
+from sculpt_robot.demos import load_goal
+from sculpt_robot.evaluate import main as evaluate_main
+from sculpt_robot.sim_cell import SimCell
+
+from test_policy import TINY, toy_demos
+
+NORM = MinMaxNormalizer([0.52, -0.08, 0.117, -1.57, 0.004, -1], [0.68, 0.08, 0.2, 1.57, 0.08, 1])
+
+
+def brute(a, b):
+    d = cdist(a, b)
+    r, c = linear_sum_assignment(d)
+    return (d.min(1).mean() + d.min(0).mean(), d[r, c].mean(), d.min(1).max() + d.min(0).max(),
+            max(d.min(1).max(), d.min(0).max()))
+
+
+def test_metrics_match_brute_force_and_known_values():
+    rng = np.random.default_rng(0)
+    a, b = rng.random((200, 3)), rng.random((200, 3))
+    cd, e, h, hm = brute(a, b)
+    assert chamfer(a, b) == pytest.approx(cd) and emd(a, b) == pytest.approx(e)
+    assert hausdorff(a, b) == pytest.approx(h) and hausdorff_max(a, b) == pytest.approx(hm)
+    assert chamfer(a, a) == 0 and emd(a, a) == 0 and hausdorff(a, a) == 0
+    shift = np.array([0.003, 0.0, 0.004])          # 5 mm
+    assert emd(a, a + shift) == pytest.approx(0.005)
+    assert hausdorff_max(a, a + shift) <= 0.005 + 1e-12
+    assert emd(a, b[:150]) > 0                     # different sizes: resampled, documented
+
+
+def test_heuristic_picks_the_largest_radius_of_gyration_gap():
+    rng = np.random.default_rng(1)
+    goal = rng.normal(0, 0.02, (3000, 3)) + [0.6, 0, 0.12]
+    state = goal.copy()
+    # Stretch the clay along 112.5 deg (the bisector of sector pair 2 of 8): too wide there.
+    ang = np.arctan2(state[:, 1], state[:, 0] - 0.6)
+    pair2 = ((ang % np.pi) >= np.pi / 2) & ((ang % np.pi) < 3 * np.pi / 4)
+    state[pair2, :2] = 0.6 * np.array([1, 0]) + (state[pair2, :2] - [0.6, 0]) * 1.5
+    scores = sector_excess(state, goal, state[:, :2].mean(0))
+    assert int(np.argmax([s[0] for s in scores])) == 2
+    p = HeuristicPolicy("radial").predict(state, goal)
+    assert not p.done and len(p.grasps) == 1
+    assert abs(math.sin(p.grasps[0, 3] - 5 * np.pi / 8)) < 1e-6   # closes along that direction
+    assert HeuristicPolicy("radial").predict(goal, goal).done
+    lin = HeuristicPolicy("linear").predict(state, goal)
+    assert lin.grasps[0, 3] == pytest.approx(-np.pi / 2)
+
+
+@pytest.fixture
+def tiny_setup(tmp_path):
+    torch.manual_seed(0)
+    ckpt = save_checkpoint(tmp_path / "tiny", build_policy(PolicyConfig.from_dict(TINY), NORM))
+    for d in toy_demos(2):
+        write_demo(tmp_path / "data", "X", "Train", int(d.name[-1]), d.states, d.actions)
+    np.save(tmp_path / "data" / "X" / "goal.npy", toy_demos(1)[0].goal)
+    return tmp_path, ckpt
+
+
+def valid(grasps):
+    return all(0.5 < g[0] < 0.7 and -0.1 < g[1] < 0.1 and -np.pi / 2 <= g[3] < np.pi / 2
+               and 0 <= g[4] <= 0.09 for g in grasps)
+
+
+def test_each_baseline_returns_valid_grasps_for_a_real_state(tiny_setup, tmp_path):
+    root, ckpt = tiny_setup
+    sim = SimCell(seed=0)
+    state, goal = sim.observe(mode="truth"), load_goal("x")
+    vinn = VINNPolicy(ckpt, root / "data", k=3)
+    assert len(vinn.keys) == 2 * 4 * (360 // 15)
+    p = vinn.predict(state, goal)
+    assert p.done or (len(p.grasps) == 1 and valid(p.grasps))
+    act_cfg = dict(TINY, kind="act", act_dim=32, act_layers=1, act_heads=2, act_latent=8)
+    act = build_policy(PolicyConfig.from_dict(act_cfg), NORM)
+    s, chunk = torch.rand(3, 128, 3) * 0.05 + 0.1, torch.rand(3, 4, 6) * 2 - 1
+    loss = act(s, s, torch.zeros(3, 6), chunk)
+    loss.backward()
+    assert torch.isfinite(loss) and act.head.weight.grad is not None
+    save_checkpoint(tmp_path / "act", act.eval())
+    pa = DiffusionPredictor(tmp_path / "act").predict(state, goal)
+    assert pa.chunk.shape == (4, 6) and valid(pa.grasps)
+    assert valid(HeuristicPolicy().predict(state, goal).grasps)
+
+
+def test_small_evaluation_run_writes_tables_and_figures(tiny_setup, tmp_path):
+    root, ckpt = tiny_setup
+    out = tmp_path / "eval"
+    args = ["--data", str(root / "data"), "--out", str(out), "--shapes", "x", "--runs", "1",
+            "--max-grasps", "2", "--observation", "truth", "--tsne", str(ckpt),
+            "--policy", f"tiny={ckpt}", "--policy", "heuristic=heuristic:radial"]
+    evaluate_main(args)
+    table = (out / "tables.md").read_text()
+    assert "| tiny |" in table and "| heuristic |" in table and "Noise floor" in table
+    assert "| demo (expert) |" in table
+    results = json.loads((out / "results.json").read_text())
+    assert len(results["x"]["tiny"]) == 1 and results["x"]["tiny"][0]["n_grasps"] <= 2
+    assert (out / "final_shapes.png").stat().st_size > 1000
+    assert (out / "tsne.png").stat().st_size > 1000
+    evaluate_main(args)                # resumes: nothing re-run, same results
+    assert json.loads((out / "results.json").read_text()) == results

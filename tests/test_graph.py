@@ -1,0 +1,80 @@
+"""The whole cell graph in separate processes: sculpting in the voxel sim, and a recorded
+episode replayed through fake_hardware (replay) + cloud_fusion + the loop."""
+import threading
+
+import numpy as np
+import pytest
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import PointCloud2
+from sculpt_msgs.action import Sculpt
+
+from ros_harness import REPO, node_command
+from sculpt_msgs_py.point_cloud2 import cloud_to_arrays
+from sculpt_policy.metrics import chamfer
+from sculpt_robot.bag import episode_states
+
+pytestmark = pytest.mark.ros
+CONFIG = REPO / "config"
+FIXTURE = REPO / "tests" / "fixtures" / "replay_x"
+HEURISTIC = ["-p", "policies:=['heuristic=heuristic:radial']", "-p", "default_policy:=heuristic"]
+
+
+def launch_graph(launch, fake_args):
+    nodes = [("fake_hardware", fake_args), ("cloud_fusion", []),
+             ("policy_server", HEURISTIC), ("gripper_driver", []), ("sculpt_loop", [])]
+    for name, args in nodes:
+        launch(node_command(name, params=CONFIG / f"{name}.yaml", ros_args=args), name=name)
+
+
+def collect_states(ros_client):
+    states = []
+    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    ros_client.node.create_subscription(
+        PointCloud2, "/sculpt/loop/state",
+        lambda m: states.append(cloud_to_arrays(m, False).xyz), qos)
+    return states
+
+
+def sculpt(ros_client, goal_name, max_grasps):
+    client = ros_client.action(Sculpt, "/sculpt/sculpt", timeout=120)
+    feedback = []
+    handle, res = ros_client.run_action(
+        client, Sculpt.Goal(goal_name=goal_name, max_grasps=max_grasps),
+        timeout=300, feedback=lambda fb: feedback.append(fb.feedback))
+    assert handle.accepted
+    return res.result, feedback
+
+
+def test_whole_graph_sculpts_in_the_voxel_sim(launch, ros_client):
+    launch_graph(launch, ["-p", "camera_rate:=2.0"])
+    result, feedback = sculpt(ros_client, "x", 3)
+    assert result.success, result.message
+    assert result.grasps_executed == 3 and [f.grasp_index for f in feedback] == [1, 2, 3]
+    assert all(0 < f.chamfer < 0.05 for f in feedback)
+    assert 0 < result.chamfer < 0.05 and 0 < result.emd < 0.05 and result.hausdorff > 0
+    # The clay changed: the CD after the last grasp differs from the one after the first.
+    assert feedback[-1].chamfer != pytest.approx(feedback[0].chamfer, abs=1e-4)
+
+
+def test_unknown_goal_aborts_with_a_reason(launch, ros_client):
+    launch_graph(launch, [])
+    result, feedback = sculpt(ros_client, "pyramid", 2)
+    assert not result.success and "unknown goal_name 'pyramid'" in result.message
+
+
+def test_recorded_episode_replays_through_the_graph(launch, ros_client):
+    states, _ = episode_states(FIXTURE, [f"/cam{i}/camera/depth/color/points"
+                                         for i in range(1, 5)])
+    recorded = [cloud_to_arrays(s["fused"], False).xyz for s in states]
+    assert len(recorded) == 3
+    launch_graph(launch, ["-p", "mode:=replay", "-p", f"bag:={FIXTURE}"])
+    seen = collect_states(ros_client)
+    result, feedback = sculpt(ros_client, "x", 2)
+    assert result.success and result.grasps_executed == 2, result.message
+    ros_client.wait_for(lambda: len(seen) >= 3, 10, "three captured states")
+    # Each captured state is the recorded one (fusion re-run on the recorded camera clouds:
+    # only the downsampling draws differ).
+    for got, want in zip(seen[-3:], recorded):
+        assert chamfer(got, want) < 0.004
+    assert chamfer(recorded[0], recorded[2]) > 0.004        # and the states do differ

@@ -1,0 +1,134 @@
+"""Simulated cell library: voxel clay, virtual cameras + perception, expert, motion plans."""
+import math
+
+import numpy as np
+import pytest
+
+from sculpt_policy.metrics import chamfer
+from sculpt_robot.backends import franky_plan
+from sculpt_robot.cell import load_cell
+from sculpt_robot.demos import load_goal
+from sculpt_robot.expert import SHAPES, demonstration
+from sculpt_robot.motion import PHASES, GraspRejected, Limits, abort_plan, plan_grasp
+from sculpt_robot.sim import make_clay
+from sculpt_robot.sim_cell import SimCell
+
+
+@pytest.fixture(scope="module")
+def cell():
+    return load_cell()
+
+
+def random_grasps(rng, n, cell):
+    cx, cy = cell.stage.centre
+    return [[cx + rng.uniform(-0.03, 0.03), cy + rng.uniform(-0.03, 0.03),
+             cell.stage.top_z + rng.uniform(0.017, 0.04), rng.uniform(-1.5, 1.5),
+             rng.uniform(0.01, 0.06)] for _ in range(n)]
+
+
+def test_voxel_conserves_volume_exactly_and_is_deterministic(cell):
+    rng = np.random.default_rng(0)
+    grasps = random_grasps(rng, 8, cell)
+    a, b = make_clay("voxel", cell, seed=3), make_clay("voxel", cell, seed=3)
+    v0 = a.voxel_count
+    assert a.volume == pytest.approx(0.08 * 0.08 * 0.05, rel=0.01)
+    for g in grasps:
+        a.grasp(g)
+        b.grasp(g)
+        assert a.voxel_count == v0
+    np.testing.assert_array_equal(a.occ, b.occ)
+    # Nothing floats: every voxel rests on the stage or on clay.
+    below = np.ones_like(a.occ)
+    below[:, :, 1:] = a.occ[:, :, :-1]
+    assert not (a.occ & ~below).any()
+
+
+def test_squeeze_narrows_between_the_fingers_and_raises_the_clay(cell):
+    clay = make_clay("voxel", cell)
+    g = [*cell.stage.centre, cell.stage.top_z + 0.02, 0.3, 0.03]
+    top_before = clay.occupied_centres()[:, 2].max()
+    clay.grasp(g)
+    u, v, dz = clay._local(g)
+    band = (np.abs(v) <= cell.gripper.pad_width / 2)[:, :, None] & \
+        (dz >= -cell.gripper.pad_height / 2)[None, None, :]
+    # Between the pads (the fingers start at the full opening) only the squeezed slab is left.
+    within_opening = np.broadcast_to(
+        (np.abs(u) <= cell.gripper.max_opening / 2)[:, :, None], clay.shape)
+    occupied_u = np.broadcast_to(np.abs(u)[:, :, None], clay.shape)[
+        clay.occ & band & within_opening]
+    assert occupied_u.max() <= g[4] / 2 + clay.cfg.voxel       # about the width
+    assert clay.occupied_centres()[:, 2].max() > top_before + 0.01   # pushed up
+    # ... and out along the finger plane, beyond the block's original extent.
+    out_v = np.broadcast_to(np.abs(v)[:, :, None], clay.shape)[clay.occ]
+    assert out_v.max() > 0.04 * math.sqrt(2) * 0.95
+
+
+def test_cameras_and_perception_recover_the_simulated_clay(cell):
+    sim = SimCell(cell, seed=1)
+    for g in random_grasps(np.random.default_rng(1), 3, cell):
+        sim.grasp(g)
+    seen = sim.observe(mode="cameras")
+    truth = sim.clay.surface_cloud(2048, seed=0)
+    assert seen.shape == (2048, 3)
+    # Stated error: CD < 6 mm between the fused camera cloud and the simulator's surface
+    # (the noise floor of two samplings of one surface is ~3 mm here).
+    assert chamfer(seen, truth) < 0.006
+
+
+def test_expert_reaches_its_goals(cell):
+    sim = SimCell(cell, seed=2)
+    rng = np.random.default_rng(5)
+    for shape in SHAPES:
+        sim.reset(2)
+        goal = load_goal(shape)
+        start = chamfer(sim.observe(mode="truth"), goal)
+        for g in demonstration(shape, cell.stage.centre, cell.stage.top_z, rng):
+            sim.grasp(g)
+        end = chamfer(sim.observe(mode="truth"), goal)
+        assert end < 0.009 and end < 0.6 * start, (shape, start, end)
+
+
+def test_demonstrations_vary_but_stay_valid(cell):
+    limits = Limits.from_cell(cell.raw)
+    a = demonstration("cone", cell.stage.centre, cell.stage.top_z, np.random.default_rng(1))
+    b = demonstration("cone", cell.stage.centre, cell.stage.top_z, np.random.default_rng(2))
+    assert not np.allclose(a, b)
+    for g in np.concatenate([a, b]):
+        plan_grasp(g, limits)        # inside the workspace
+
+
+def test_grasp_plan_phases_poses_and_limits(cell):
+    limits = Limits.from_cell(cell.raw)
+    g = [0.6, 0.01, 0.13, 0.4, 0.03]
+    plan = plan_grasp(g, limits, speed_scale=0.5)
+    phases = [s.phase for s in plan]
+    assert [p for i, p in enumerate(phases) if i == 0 or phases[i - 1] != p] == list(PHASES)
+    above = plan[1].pose
+    assert above[:2] == (0.6, 0.01) and above[2] == pytest.approx(0.13 + limits.clearance)
+    assert above[3] == pytest.approx(0.4)
+    assert plan[2].pose[2] == 0.13 and plan[3].command == "grasp" and plan[3].width == 0.03
+    assert plan[3].force == limits.force and plan[4].duration == limits.hold_time
+    assert plan[5].width == limits.max_opening
+    assert plan[-1].pose[:3] == tuple(limits.observation_pose)
+    assert plan[1].speed == pytest.approx(limits.max_speed * 0.5)
+    for bad, name in [([0.9, 0, 0.13, 0, 0.03], "x="), ([0.6, 0, 0.05, 0, 0.03], "z="),
+                      ([0.6, 0, 0.13, 0, 0.2], "width="), ([0.6, 0, np.nan, 0, 0.03],
+                                                            "non-finite")]:
+        with pytest.raises(GraspRejected, match=name):
+            plan_grasp(bad, limits)
+    with pytest.raises(GraspRejected, match="speed_scale"):
+        plan_grasp(g, limits, speed_scale=2.0)
+    abort = abort_plan((0.6, 0.0, 0.13, 0.2), limits)
+    assert abort[0].command == "fingers" and abort[0].width == limits.max_opening
+    assert abort[1].pose[2] == pytest.approx(0.13 + limits.clearance)
+
+
+def test_franky_plan_without_a_robot():
+    (move,) = franky_plan("move", (0.6, 0.0, 0.2, math.pi / 2), speed=0.05, max_speed=0.1)
+    assert move[0] == "CartesianMotion" and move[1]["relative_dynamics_factor"] == 0.5
+    q = move[1]["quaternion_xyzw"]
+    assert np.isclose(np.linalg.norm(q), 1.0)
+    (grasp,) = franky_plan("grasp", width=0.02, speed=0.05, force=60.0)
+    assert grasp == ("gripper.grasp", {"width": 0.02, "speed": 0.05, "force": 60.0,
+                                       "epsilon_inner": 0.005, "epsilon_outer": 0.08})
+    assert [c for c, _ in franky_plan("stop")] == ["robot.stop", "gripper.stop"]
