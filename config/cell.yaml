@@ -22,7 +22,7 @@ gripper:                      # Franka Panda hand with 3D-printed flat fingertip
 workspace:                    # the driver rejects (never clamps) grasps outside these
   x: [0.52, 0.68]
   y: [-0.08, 0.08]
-  z: [0.117, 0.20]             # pad bottom (z - pad_height/2) stays above the stage top
+  z: [0.115, 0.20]             # pad bottom (z - pad_height/2) at or above the stage top
   width: [0.004, 0.08]
   yaw: [-1.5707963267948966, 1.5707963267948966]
   clearance: 0.08             # approach height above the grasp z

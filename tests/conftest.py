@@ -29,10 +29,14 @@ def launch(ros_domain, tmp_path, request):
         return proc
 
     yield _launch
+    for proc in procs:          # stop every process first, whatever happens after
+        try:
+            proc.stop()
+        except Exception:
+            proc.kill()
     failed = request.node.rep_call.failed if hasattr(request.node, "rep_call") else False
-    for proc in procs:
-        proc.stop()
-        if failed:
+    if failed:
+        for proc in procs:
             print(f"----- output of {' '.join(proc.argv)} -----\n{proc.output()[-4000:]}")
 
 

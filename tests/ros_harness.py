@@ -19,6 +19,8 @@ import rclpy
 from rclpy.action import ActionClient
 from rclpy.executors import SingleThreadedExecutor
 
+from sculpt_msgs_py.runtime import wait_future
+
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
 _domain_counter = itertools.count()
@@ -107,11 +109,7 @@ class RosClient:
 
     @staticmethod
     def wait_future(future, timeout: float):
-        done = threading.Event()
-        future.add_done_callback(lambda _: done.set())
-        if not done.wait(timeout):
-            raise TimeoutError(f"no answer within {timeout} s")
-        return future.result()
+        return wait_future(future, timeout)
 
     def service(self, srv_type, name: str, timeout: float = 30.0):
         client = self.node.create_client(srv_type, name)

@@ -1,8 +1,8 @@
 """Shared process plumbing for the project's nodes: init, spin, clean exit on SIGINT/SIGTERM."""
 from __future__ import annotations
 
-import signal
 import sys
+import threading
 from typing import Callable
 
 import rclpy
@@ -16,9 +16,9 @@ def run_node(make_node: Callable[[], Node], argv=None, threads: int = 4) -> int:
     A MultiThreadedExecutor lets nodes put slow callbacks (inference, grasps) in their own
     callback group and stay responsive to other requests meanwhile.
     """
+    # rclpy's own handlers (SIGINT and SIGTERM) wake the executor and shut the context down:
+    # a Python-level handler would only run once the blocking wait returns, i.e. never.
     rclpy.init(args=argv if argv is not None else sys.argv)
-    # SIGTERM (systemd, bringup) ends the node like Ctrl-C does.
-    signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
     node = None
     code = 0
     try:
@@ -39,3 +39,13 @@ def run_node(make_node: Callable[[], Node], argv=None, threads: int = 4) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def wait_future(future, timeout: float, what: str = "request"):
+    """Block this thread until an rclpy future is done (an executor must be spinning in
+    another thread); TimeoutError naming ``what`` after ``timeout`` seconds."""
+    done = threading.Event()
+    future.add_done_callback(lambda _: done.set())
+    if not done.wait(timeout):
+        raise TimeoutError(f"{what}: no answer within {timeout} s")
+    return future.result()

@@ -87,9 +87,12 @@ def service_latency(checkpoint: Path, runs: int) -> list[float]:
     from sculpt_msgs.srv import PredictGrasps
 
     from sculpt_msgs_py.point_cloud2 import arrays_to_cloud
-    env = dict(os.environ, ROS_DOMAIN_ID=str(90 + os.getpid() % 10),
-               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               ROS_LOG_DIR=tempfile.mkdtemp(), OMP_NUM_THREADS="2")
+    from sculpt_msgs_py.paths import config_dir
+    ros = {"ROS_DOMAIN_ID": str(90 + os.getpid() % 10),
+           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_LOG_DIR": tempfile.mkdtemp(),
+           "FASTRTPS_DEFAULT_PROFILES_FILE": str(config_dir() / "fastdds_large_data.xml")}
+    os.environ.update(ros)            # this process is the client: same discovery settings
+    env = dict(os.environ, OMP_NUM_THREADS="2")
     exe = Path(sys.executable).parent / "policy_server"
     server = subprocess.Popen([str(exe), "--ros-args", "-p", f"policies:=['bench={checkpoint}']",
                                "-p", "torch_threads:=2"], env=env, stdout=subprocess.DEVNULL,

@@ -11,7 +11,6 @@
 from __future__ import annotations
 
 import math
-import threading
 
 
 class BackendError(RuntimeError):
@@ -33,11 +32,11 @@ class RosHardwareBackend:
         return self.client.wait_for_service(timeout_sec=timeout)
 
     def _wait(self, future, what: str, timeout: float):
-        done = threading.Event()
-        future.add_done_callback(lambda _: done.set())
-        if not done.wait(timeout):
-            raise BackendError(f"hardware '{what}' got no answer within {timeout} s")
-        return future.result()
+        from sculpt_msgs_py.runtime import wait_future
+        try:
+            return wait_future(future, timeout, f"hardware '{what}'")
+        except TimeoutError as exc:
+            raise BackendError(str(exc)) from None
 
     def command(self, command, pose=(), width=0.0, speed=0.0, force=0.0):
         if command == "stop":

@@ -20,6 +20,7 @@ import numpy as np
 from sculpt_msgs_py.grasp import format_grasp, grasp_to_vector
 from sculpt_msgs_py.paths import config_dir
 from sculpt_msgs_py.point_cloud2 import cloud_to_arrays
+from sculpt_msgs_py.runtime import wait_future
 
 from .bringup import Bringup
 from .render import render_strip
@@ -68,9 +69,7 @@ def run_demo(goals, max_grasps: int, policy: str, out: Path, timeout: float = 90
         for i, name in enumerate(goals):
             if i > 0:
                 reset.wait_for_service(timeout_sec=30)
-                done = threading.Event()
-                reset.call_async(Trigger.Request()).add_done_callback(lambda _: done.set())
-                done.wait(60)
+                wait_future(reset.call_async(Trigger.Request()), 60, "/sim/reset")
                 time.sleep(1.0)
             states.clear()
             print(f"[demo] sculpting '{name}' with policy '{policy}' "
@@ -91,10 +90,10 @@ def run_demo(goals, max_grasps: int, policy: str, out: Path, timeout: float = 90
 
             goal = Sculpt.Goal(goal_name=name, max_grasps=max_grasps, policy=policy)
             fut = client.send_goal_async(goal, feedback_callback=on_feedback)
-            handle = _wait(fut, 60)
+            handle = wait_future(fut, 60, 'sculpt goal')
             if not handle.accepted:
                 raise RuntimeError("the sculpt loop rejected the goal")
-            res = _wait(handle.get_result_async(), timeout).result
+            res = wait_future(handle.get_result_async(), timeout, 'sculpt result').result
             seconds = time.monotonic() - t_goal
             goal_cloud = np.load(config_dir() / "goals" / f"{name}.npy")
             strip = out / f"{name}_strip.png"
@@ -125,14 +124,6 @@ def run_demo(goals, max_grasps: int, policy: str, out: Path, timeout: float = 90
     (out / "results.json").write_text(json.dumps(results, indent=2))
     print(f"[demo] results: {out / 'results.json'}; cell stopped ({codes})", flush=True)
     return results
-
-
-def _wait(future, timeout):
-    done = threading.Event()
-    future.add_done_callback(lambda _: done.set())
-    if not done.wait(timeout):
-        raise TimeoutError(f"no answer within {timeout} s")
-    return future.result()
 
 
 def main(argv=None) -> None:

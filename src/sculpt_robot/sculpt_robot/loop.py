@@ -18,7 +18,10 @@ from sculpt_policy.metrics import all_metrics, chamfer
 
 
 class LoopAborted(RuntimeError):
-    """A step failed (capture, prediction or execution); the message says which and why."""
+    """A step failed (capture, prediction or execution); the message says which and why.
+    ``partial`` holds the LoopResult up to the failure (grasps executed, last state)."""
+
+    partial: "LoopResult | None" = None
 
 
 @dataclass
@@ -54,7 +57,19 @@ def sculpt(goal: np.ndarray, capture: Callable, predict: Callable, execute: Call
     """capture(not_before_ns) -> (N, 3); predict(state, goal, previous) -> Prediction;
     execute(grasp) -> end time (ns, the clock capture compares with)."""
     result = LoopResult()
+    try:
+        return _run(result, goal, capture, predict, execute, settings, on_grasp, cancelled,
+                    with_emd)
+    except LoopAborted as exc:
+        if result.final_state is not None:
+            result.metrics = all_metrics(result.final_state, goal, with_emd=with_emd)
+        exc.partial = result
+        raise
+
+
+def _run(result, goal, capture, predict, execute, settings, on_grasp, cancelled, with_emd):
     state = capture(0)
+    result.final_state = state
     result.initial_state = state
     previous = None
     last_end = 0
@@ -88,6 +103,7 @@ def sculpt(goal: np.ndarray, capture: Callable, predict: Callable, execute: Call
             last_end = execute(np.asarray(grasp, dtype=np.float64))
             previous = np.asarray(grasp, dtype=np.float64)
             state = capture(last_end)
+            result.final_state = state
             record = GraspRecord(len(result.grasps) + 1, previous, chamfer(state, goal),
                                  float(pred.inference_time), time.monotonic() - t0, state)
             result.grasps.append(record)

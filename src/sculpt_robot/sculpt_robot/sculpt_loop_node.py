@@ -29,7 +29,7 @@ from sculpt_msgs_py.grasp import grasp_to_vector, vector_to_grasp
 from sculpt_msgs_py.paths import config_dir, config_path
 from sculpt_msgs_py.point_cloud2 import (arrays_to_cloud, cloud_size, cloud_to_arrays,
                                          ns_to_stamp)
-from sculpt_msgs_py.runtime import run_node
+from sculpt_msgs_py.runtime import run_node, wait_future
 from sculpt_perception.cloud_fusion_node import LATCHED
 from sculpt_policy.inference import Prediction
 
@@ -38,11 +38,10 @@ from .loop import LoopAborted, LoopSettings, sculpt
 
 
 def wait(future, timeout: float, what: str):
-    done = threading.Event()
-    future.add_done_callback(lambda _: done.set())
-    if not done.wait(timeout):
-        raise LoopAborted(f"{what}: no answer within {timeout} s")
-    return future.result()
+    try:
+        return wait_future(future, timeout, what)
+    except TimeoutError as exc:
+        raise LoopAborted(str(exc)) from None
 
 
 class SculptLoopNode(Node):
@@ -180,6 +179,12 @@ class SculptLoopNode(Node):
                              feedback, lambda: goal_handle.is_cancel_requested,
                              with_emd=self.compute_emd)
             except LoopAborted as exc:
+                partial = exc.partial
+                if partial is not None and partial.metrics:
+                    result.grasps_executed = len(partial.grasps)
+                    result.chamfer = partial.metrics["chamfer"]
+                    result.emd = partial.metrics.get("emd", float("nan"))
+                    result.hausdorff = partial.metrics["hausdorff"]
                 goal_handle.abort()
                 result.message = str(exc)
                 self.get_logger().error(f"sculpt aborted: {exc}")
