@@ -1,5 +1,10 @@
+import os
 import sys
 from pathlib import Path
+
+# Before torch loads OpenMP: busy-waiting OpenMP threads collapse when another process shares
+# the 2 cores (a test's torch next to node processes).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import pytest
 

@@ -80,7 +80,7 @@ AMENT_PREFIX_PATH="$venv" CMAKE_PREFIX_PATH="$venv" VIRTUAL_ENV="$venv" PATH="$v
 log "installing ${python_packages[*]} (editable)"
 editable=()
 for p in "${python_packages[@]}"; do editable+=(-e "./src/$p"); done
-quiet_pip install --no-build-isolation --no-deps "${editable[@]}"
+quiet_pip install --no-build-isolation --no-deps --force-reinstall "${editable[@]}"
 
 "$venv/bin/python" -c 'import rclpy, sculpt_msgs.msg, sculpt_msgs_py, torch, open3d' ||
   { echo "[setup] the environment does not import; see the errors above" >&2; exit 1; }

@@ -187,6 +187,9 @@ def main(argv=None) -> None:
         sim.reset(0)
         for g in demonstration(shape, sim.cell.stage.centre, sim.cell.stage.top_z, None):
             sim.grasp(g)
+        # The goal is this state seen once; a second look (other camera noise and sampling
+        # draws) measures how far apart two clouds of one surface are.
+        sim.rng = np.random.default_rng(12345)
         noise[shape] = all_metrics(sim.observe(mode=args.observation), goals[shape])
     (args.out / "tables.md").write_text(markdown_tables(summary, noise))
     (args.out / "summary.json").write_text(json.dumps({"summary": summary, "noise": noise},

@@ -2,8 +2,8 @@
 
 Elasto-plastic clay: fixed-corotated elasticity with von Mises plasticity (return mapping on
 the Hencky strain, as PlasticineLab), MLS-MPM transfers with quadratic B-splines. The fingers
-are kinematic boxes (grid nodes inside take the finger's velocity: sticky contact, i.e. full
-friction), the stage is a sticky floor. A grasp: descend to z, close to width, hold, open,
+are kinematic boxes (grid nodes inside lose the velocity into the finger, with Coulomb
+friction on the rest), the stage is a sticky floor. A grasp: descend to z, close to width, hold, open,
 retreat, settle. Simulation units: the domain (0.16 m) is 1; gravity and speeds are scaled.
 Volume = sum over particles of p_vol * det(F) (plastic flow preserves it; elastic
 compression is small).
@@ -32,13 +32,14 @@ class MpmClay:
 
     def __init__(self, cell: Cell, seed: int = 0, n_grid: int = 32, spacing: float = 0.0031,
                  dt: float = 4e-4, youngs: float = 2e3, poisson: float = 0.2,
-                 yield_stress: float = 20.0, finger_speed: float = 2.0):
+                 yield_stress: float = 20.0, finger_speed: float = 2.0, friction: float = 0.5):
         ti = _ti()
         self.ti, self.cell, self.seed = ti, cell, seed
         self.n_grid, self.dt = n_grid, dt
         self.dx = 1.0 / n_grid
         self.spacing = spacing / self.DOMAIN
         self.finger_speed = finger_speed
+        self.friction = friction
         self.mu, self.la = youngs / (2 * (1 + poisson)), youngs * poisson / (
             (1 + poisson) * (1 - 2 * poisson))
         self.yield_stress = yield_stress
@@ -68,12 +69,13 @@ class MpmClay:
         mu, la, yield_stress = self.mu, self.la, self.yield_stress
         gravity = -9.8 / self.DOMAIN
         floor = 3
+        friction = self.friction
         x, v, C, F, grid_v, grid_m = self.x, self.v, self.C, self.F, self.grid_v, self.grid_m
         n = self.n
 
         @ti.kernel
         def substep(fx: ti.f32, fy: ti.f32, fz: ti.f32, c: ti.f32, s: ti.f32, gap: ti.f32,
-                    thick: ti.f32, pad: ti.f32, vz: ti.f32, vclose: ti.f32):
+                    thick: ti.f32, pad: ti.f32, pad_h: ti.f32, vz: ti.f32, vclose: ti.f32):
             for I in ti.grouped(grid_m):
                 grid_v[I] = ti.Vector.zero(ti.f32, 3)
                 grid_m[I] = 0.0
@@ -112,11 +114,21 @@ class MpmClay:
                     du = (pos[0] - fx) * c + (pos[1] - fy) * s
                     dv = -(pos[0] - fx) * s + (pos[1] - fy) * c
                     dz = pos[2] - fz
-                    # Fingers: kinematic boxes outside the gap, sticky.
-                    if ti.abs(dv) <= pad and dz >= -0.5 * thick and \
+                    # Fingers: kinematic boxes outside the gap. Contact with Coulomb friction:
+                    # clay moving into a finger loses its normal velocity relative to it and
+                    # part of its tangential one; clay moving away is free (no glue).
+                    if ti.abs(dv) <= pad and dz >= -0.5 * pad_h and \
                             ti.abs(du) >= gap and ti.abs(du) <= gap + thick:
                         side = 1.0 if du > 0 else -1.0
-                        grid_v[I] = ti.Vector([-side * vclose * c, -side * vclose * s, vz])
+                        normal = ti.Vector([-side * c, -side * s, 0.0])
+                        v_f = vclose * normal + ti.Vector([0.0, 0.0, vz])
+                        rel = grid_v[I] - v_f
+                        vn = rel.dot(normal)
+                        if vn < 0:
+                            tangent = rel - vn * normal
+                            t_norm = tangent.norm() + 1e-10
+                            scale = ti.max(0.0, 1.0 + friction * vn / t_norm)
+                            grid_v[I] = v_f + tangent * scale
                     if I[2] < floor and grid_v[I][2] < 0:         # sticky stage
                         grid_v[I] = ti.Vector.zero(ti.f32, 3)
                     for d in ti.static(range(2)):                  # domain walls
@@ -182,6 +194,7 @@ class MpmClay:
         fx, fy, fz = self._to_sim([x, y, z])
         c, s = float(np.cos(yaw)), float(np.sin(yaw))
         thick, pad = g.finger_thickness / self.DOMAIN, g.pad_width / 2 / self.DOMAIN
+        pad_h = g.pad_height / self.DOMAIN
         top = float(self.x.to_numpy()[:, 2].max()) + 2 * self.dx
         gap_open, gap_closed = g.max_opening / 2 / self.DOMAIN, width / 2 / self.DOMAIN
         speed = self.finger_speed
@@ -197,7 +210,7 @@ class MpmClay:
                 gap = gap_from + (gap_to - gap_from) * a
                 vz = (z_to - z_from) / (n * self.dt) if n else 0.0
                 vc = (gap_from - gap_to) / (n * self.dt) if n else 0.0
-                self._substep(fx, fy, zz, c, s, gap, thick, pad, vz, vc)
+                self._substep(fx, fy, zz, c, s, gap, thick, pad, pad_h, vz, vc)
             steps += n
 
         run(top, fz, gap_open, gap_open)                     # descend
