@@ -2,7 +2,6 @@
 # Everything sets itself up first (tools/setup.sh is idempotent: seconds when nothing changed).
 VENV ?= .venv
 PY := $(VENV)/bin/python
-export OMP_WAIT_POLICY ?= PASSIVE
 export PYTHONUNBUFFERED = 1
 
 .PHONY: setup test test-all demo bench colcon clean
@@ -10,11 +9,13 @@ export PYTHONUNBUFFERED = 1
 setup:
 	@bash tools/setup.sh
 
+# Tests share the 2 cores between node processes: OpenMP threads must not busy-wait there.
+# (Benchmarks keep the default policy: PASSIVE makes a 2-thread inference 4x slower.)
 test: setup
-	$(PY) -m pytest tests -m "not slow"
+	OMP_WAIT_POLICY=PASSIVE $(PY) -m pytest tests -m "not slow"
 
 test-all: setup
-	$(PY) -m pytest tests
+	OMP_WAIT_POLICY=PASSIVE $(PY) -m pytest tests
 
 demo: setup
 	$(VENV)/bin/sculpt-demo $(DEMO_ARGS)

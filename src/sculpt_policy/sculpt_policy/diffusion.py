@@ -44,9 +44,12 @@ class NoiseSchedule:
         if sampler == "ddpm":
             timesteps = list(range(self.train_steps - 1, -1, -1))
         elif sampler == "ddim":
-            n = steps or 10
+            # "Leading" spacing as diffusers: (n-1)*stride .. stride, 0. Starting at T-1
+            # instead, where alpha_bar ~ 2e-7, turns the first x0 estimate into clipped noise
+            # that deterministic DDIM never recovers from (measured: 1-2 cm off on demos).
+            n = max(1, min(steps or 10, self.train_steps))
             stride = self.train_steps // n
-            timesteps = list(range(self.train_steps - 1, -1, -stride))[:n]
+            timesteps = [k * stride for k in range(n - 1, -1, -1)]
         else:
             raise ValueError(f"sampler must be 'ddpm' or 'ddim', got {sampler!r}")
         ab_all = self.alpha_bar.to(device)
