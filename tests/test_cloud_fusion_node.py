@@ -5,13 +5,12 @@ import time
 from pathlib import Path
 
 import pytest
-from builtin_interfaces.msg import Time
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 from sculpt_msgs.srv import CaptureCloud
 
 from ros_harness import REPO, node_command
-from sculpt_msgs_py.point_cloud2 import cloud_to_arrays, ns_to_stamp, stamp_to_ns
+from sculpt_msgs_py.point_cloud2 import cloud_to_arrays, ns_to_stamp
 
 pytestmark = pytest.mark.ros
 PUBLISHER = [sys.executable, str(Path(__file__).parent / "helpers" / "camera_publisher.py")]

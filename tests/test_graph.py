@@ -1,8 +1,6 @@
 """The whole cell graph in separate processes: sculpting in the voxel sim, and a recorded
 episode replayed through fake_hardware (replay) + cloud_fusion + the loop."""
-import threading
 
-import numpy as np
 import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2

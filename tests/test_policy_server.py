@@ -1,9 +1,8 @@
 """policy_server in a real process: answers a client, rejects bad requests, keeps serving."""
-import threading
 
 import numpy as np
 import pytest
-from sensor_msgs.msg import PointCloud2, PointField
+from sensor_msgs.msg import PointField
 from sculpt_msgs.srv import PredictGrasps
 from visualization_msgs.msg import MarkerArray
 

@@ -9,13 +9,12 @@ chunk. Loss: L1 reconstruction + kl_weight x KL. Inference: z = 0 (deterministic
 """
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import nn
 
 from .pointbert import PointBERT
-from .policy import ACTION_DIM, NO_PREVIOUS, normalise_clouds
-
-import numpy as np
+from .policy import ACTION_DIM, normalise_clouds, normalise_previous
 
 
 class ACTPolicy(nn.Module):
@@ -72,8 +71,4 @@ class ACTPolicy(nn.Module):
         return self._decode(obs, z).clamp(-1, 1)
 
     def normalise_previous(self, previous) -> np.ndarray:
-        if previous is None:
-            return NO_PREVIOUS.copy()
-        norm = self.normalizer.normalize(np.concatenate([np.asarray(previous)[:5], [-1.0]]))
-        norm[5] = -1.0
-        return norm
+        return normalise_previous(self.normalizer, previous)

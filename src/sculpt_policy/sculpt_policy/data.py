@@ -16,6 +16,8 @@ import torch
 
 from sculpt_msgs_py.grasp import wrap_yaw
 
+from .policy import normalise_previous
+
 
 def rotate_about(points: np.ndarray, centre_xy, angle: float) -> np.ndarray:
     c, s = math.cos(angle), math.sin(angle)
@@ -81,13 +83,10 @@ class DemoDataset(torch.utils.data.Dataset):
         state = rotate_about(state, self.centre_xy, angle)
         goal = rotate_about(goal, self.centre_xy, angle)
         actions = rotate_actions(demo.actions, self.centre_xy, angle)
-        chunk = self.normalizer.normalize(chunk_with_stop(actions, j, self.horizon))
-        chunk[:, 5] = chunk_with_stop(actions, j, self.horizon)[:, 5]
-        if j == 0:
-            prev = np.zeros(6)
-        else:
-            prev = self.normalizer.normalize(np.concatenate([actions[j - 1], [-1.0]]))
-            prev[5] = -1.0
+        raw = chunk_with_stop(actions, j, self.horizon)
+        chunk = self.normalizer.normalize(raw)
+        chunk[:, 5] = raw[:, 5]           # the stop flag stays exactly -1 / +1
+        prev = normalise_previous(self.normalizer, actions[j - 1] if j else None)
         return (torch.from_numpy(state), torch.from_numpy(goal),
                 torch.from_numpy(prev.astype(np.float32)),
                 torch.from_numpy(chunk.astype(np.float32)))

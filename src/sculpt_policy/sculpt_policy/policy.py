@@ -67,6 +67,15 @@ def normalise_clouds(state: torch.Tensor, goal: torch.Tensor, scale: float):
     return (state - centre) / scale, (goal - centre) / scale
 
 
+def normalise_previous(normalizer: MinMaxNormalizer, previous) -> np.ndarray:
+    """Previous executed grasp (5-vector, metres/radians) or None -> normalised 6-vector."""
+    if previous is None:
+        return NO_PREVIOUS.copy()
+    norm = normalizer.normalize(np.concatenate([np.asarray(previous, np.float64)[:5], [-1.0]]))
+    norm[5] = -1.0
+    return norm
+
+
 def build_policy(cfg: PolicyConfig, normalizer: MinMaxNormalizer) -> nn.Module:
     """The model a config names: the diffusion policy or the ACT baseline."""
     if cfg.kind == "act":
@@ -119,10 +128,4 @@ class SculptDiffPolicy(nn.Module):
                                     steps or self.cfg.inference_steps)
 
     def normalise_previous(self, previous) -> np.ndarray:
-        """Previous executed grasp (5-vector, metres/radians) or None -> normalised 6-vector."""
-        if previous is None:
-            return NO_PREVIOUS.copy()
-        full = np.concatenate([np.asarray(previous, np.float64)[:5], [-1.0]])
-        norm = self.normalizer.normalize(full)
-        norm[5] = -1.0
-        return norm
+        return normalise_previous(self.normalizer, previous)

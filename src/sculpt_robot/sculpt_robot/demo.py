@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import threading
 import time
@@ -40,7 +41,6 @@ def run_demo(goals, max_grasps: int, policy: str, out: Path, timeout: float = 90
     t_start = time.monotonic()
     log = open(out / "cell.log", "w")
     cell = Bringup("bringup_sim.yaml", overrides, log_file=log, echo=echo_logs)
-    import os
     os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE",
                           str(config_dir() / "fastdds_large_data.xml"))
     cell.start()

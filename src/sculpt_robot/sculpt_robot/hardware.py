@@ -8,7 +8,6 @@ a motion in progress at once.
 from __future__ import annotations
 
 import threading
-import time
 
 import numpy as np
 
