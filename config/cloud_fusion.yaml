@@ -9,6 +9,7 @@ cloud_fusion:
     missing_camera: fuse_others     # fuse_others (and warn) | refuse
     publish_rate: 5.0               # Hz, at most, on output_topic
     capture_timeout: 5.0            # s, when a CaptureCloud request gives timeout <= 0
+    max_capture_timeout: 30.0       # s: longer request timeouts are cut to this
     max_input_points: 2000000       # larger declared clouds are dropped with a warning
     check_frames: true              # drop clouds whose frame_id is not the calibrated one
     output_topic: /sculpt/clay_cloud

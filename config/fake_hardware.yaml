@@ -4,7 +4,7 @@ fake_hardware:
     mode: sim                   # sim (simulated clay) | replay (a recorded rosbag2 episode)
     cell_config: cell.yaml
     backend: voxel              # clay simulator: voxel | mpm (needs taichi)
-    seed: 0
+    seed: 0                     # block variation; set live, the next /sim/reset uses exactly it
     reset_jitter: 0.0           # m: random variation of the block size on /sim/reset
     camera_rate: 2.0            # Hz per camera
     time_scale: 0.0             # motion time = distance / speed x this (1.0 = real speed)
@@ -14,3 +14,4 @@ fake_hardware:
     camera_max_range: 3.0       # m, like realsense-ros threshold_filter.max_distance
     organized: true             # true: H x W with NaN holes; false: valid points only (realsense-ros default)
     hardware_service: /sim/hardware
+    muted_cameras: ""           # fault drills: e.g. "cam2,cam3" stop publishing (settable live)

@@ -6,3 +6,4 @@ gripper_driver:
     hardware_service: /sim/hardware
     robot_ip: 172.16.0.2         # franky backend
     command_timeout: 60.0        # s per hardware command
+    estop_release: true          # after an e-stop: open the fingers and lift straight up off the clay

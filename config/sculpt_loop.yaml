@@ -9,5 +9,9 @@ sculpt_loop:
     predict_timeout: 60.0
     execute_timeout: 120.0
     server_wait: 30.0            # s to wait for capture / policy / driver to appear
+    execute_stall_timeout: 30.0  # s without driver feedback mid-grasp = driver down: abort
+    policy_ping_timeout: 5.0     # s: the policy must answer before each queued chunk grasp
     record_dir: ""               # record each episode as a rosbag2 directory here
     compute_emd: true
+    min_goal_points: 64          # a goal cloud in the request must have this many finite points
+    max_goal_points: 200000      # and declare at most this many

@@ -11,15 +11,14 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
 import rclpy
 from rclpy.action import ActionClient
-from rclpy.executors import SingleThreadedExecutor
 
-from sculpt_msgs_py.runtime import wait_future
+from sculpt_msgs_py.runtime import (BackgroundNode, make_action_client, wait_future,
+                                    wait_until_ready)
 
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
@@ -87,25 +86,15 @@ def node_command(executable: str, *args: str, params: Path | str | None = None,
     return argv
 
 
-class RosClient:
+class RosClient(BackgroundNode):
     """An rclpy node in the test process on the test's domain, spun by a background thread."""
 
     def __init__(self, domain_id: int, name: str = "test_client"):
         os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(REPO / "config" /
                                                            "fastdds_large_data.xml")
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = rclpy.create_node(name, context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except Exception:
-            pass
+        context = rclpy.Context()
+        rclpy.init(context=context, domain_id=domain_id)
+        super().__init__(name, context=context)
 
     @staticmethod
     def wait_future(future, timeout: float):
@@ -113,7 +102,7 @@ class RosClient:
 
     def service(self, srv_type, name: str, timeout: float = 30.0):
         client = self.node.create_client(srv_type, name)
-        if not client.wait_for_service(timeout_sec=timeout):
+        if not wait_until_ready(client, timeout):
             raise TimeoutError(f"service {name} did not appear within {timeout} s")
         return client
 
@@ -121,8 +110,8 @@ class RosClient:
         return self.wait_future(client.call_async(request), timeout)
 
     def action(self, action_type, name: str, timeout: float = 30.0) -> ActionClient:
-        client = ActionClient(self.node, action_type, name)
-        if not client.wait_for_server(timeout_sec=timeout):
+        client = make_action_client(self.node, action_type, name)
+        if not wait_until_ready(client, timeout):
             raise TimeoutError(f"action {name} did not appear within {timeout} s")
         return client
 
@@ -140,9 +129,3 @@ class RosClient:
                 return
             time.sleep(0.05)
         raise TimeoutError(f"{what} not within {timeout} s")
-
-    def close(self) -> None:
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-        self._thread.join(timeout=5.0)

@@ -76,7 +76,7 @@ def test_dead_camera_refused_when_configured(launch, ros_client):
     launch(fusion_node("missing_camera:=refuse"))
     client = ros_client.service(CaptureCloud, "/sculpt/capture")
     resp = capture(ros_client, client, now_ns(ros_client), 1.5)
-    assert not resp.success and "no camera clouds" in resp.message
+    assert not resp.success and "refused" in resp.message and "cam3" in resp.message
 
 
 def test_malformed_clouds_dropped_with_warning_node_keeps_serving(launch, ros_client):

@@ -114,3 +114,27 @@ def test_small_evaluation_run_writes_tables_and_figures(tiny_setup, tmp_path):
     assert (out / "tsne.png").stat().st_size > 1000
     evaluate_main(args)                # resumes: nothing re-run, same results
     assert json.loads((out / "results.json").read_text()) == results
+
+
+@pytest.mark.ros
+def test_evaluation_through_the_ros_graph_with_per_shape_specs(tiny_setup, tmp_path,
+                                                                ros_domain, monkeypatch):
+    _, env = ros_domain
+    for key, value in env.items():
+        monkeypatch.setenv(key, value)
+    root, ckpt = tiny_setup
+    (tmp_path / "single_x").symlink_to(ckpt)       # a single-goal policy per shape
+    out = tmp_path / "eval_ros"
+    evaluate_main(["--data", str(root / "data"), "--out", str(out), "--shapes", "x",
+                   "--runs", "1", "--max-grasps", "2", "--tsne", str(ckpt), "--ros",
+                   "--policy", f"tiny (S)={tmp_path / 'single_{shape}'}",
+                   "--policy", "heuristic=heuristic:radial"])
+    results = json.loads((out / "results.json").read_text())
+    for name in ("tiny (S)", "heuristic"):
+        [run] = results["x"][name]
+        assert run["via"] == "ros" and run["n_grasps"] <= 2 and run["seed"] == 1000
+        assert 0 < run["chamfer"] < 0.05 and len(run["final_state"]) == 2048
+        assert len(run["grasps"]) == run["n_grasps"]
+    assert results["x"]["heuristic"][0]["n_grasps"] == 2      # the heuristic never stops early
+    assert results["x"]["heuristic"][0]["inference_time"] > 0
+    assert "| tiny (S) |" in (out / "tables.md").read_text()

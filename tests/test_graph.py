@@ -2,46 +2,15 @@
 episode replayed through fake_hardware (replay) + cloud_fusion + the loop."""
 
 import pytest
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import PointCloud2
-from sculpt_msgs.action import Sculpt
 
-from ros_harness import REPO, node_command
+from cell_graph import collect_states, launch_graph, sculpt
+from ros_harness import REPO
 from sculpt_msgs_py.point_cloud2 import cloud_to_arrays
 from sculpt_policy.metrics import chamfer
 from sculpt_robot.bag import episode_states
 
 pytestmark = pytest.mark.ros
-CONFIG = REPO / "config"
 FIXTURE = REPO / "tests" / "fixtures" / "replay_x"
-HEURISTIC = ["-p", "policies:=['heuristic=heuristic:radial']", "-p", "default_policy:=heuristic"]
-
-
-def launch_graph(launch, fake_args):
-    nodes = [("fake_hardware", fake_args), ("cloud_fusion", []),
-             ("policy_server", HEURISTIC), ("gripper_driver", []), ("sculpt_loop", [])]
-    for name, args in nodes:
-        launch(node_command(name, params=CONFIG / f"{name}.yaml", ros_args=args), name=name)
-
-
-def collect_states(ros_client):
-    states = []
-    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    ros_client.node.create_subscription(
-        PointCloud2, "/sculpt/loop/state",
-        lambda m: states.append(cloud_to_arrays(m, False).xyz), qos)
-    return states
-
-
-def sculpt(ros_client, goal_name, max_grasps):
-    client = ros_client.action(Sculpt, "/sculpt/sculpt", timeout=120)
-    feedback = []
-    handle, res = ros_client.run_action(
-        client, Sculpt.Goal(goal_name=goal_name, max_grasps=max_grasps),
-        timeout=300, feedback=lambda fb: feedback.append(fb.feedback))
-    assert handle.accepted
-    return res.result, feedback
 
 
 def test_whole_graph_sculpts_in_the_voxel_sim(launch, ros_client):

@@ -7,6 +7,7 @@ from sculpt_msgs.action import ExecuteGrasp
 from sculpt_msgs.srv import HardwareCommand
 from std_srvs.srv import Trigger
 
+from cell_graph import hardware_state
 from ros_harness import REPO, node_command
 from sculpt_msgs_py.grasp import vector_to_grasp
 
@@ -21,12 +22,6 @@ def start_cell(launch, time_scale, ros_client):
     driver = launch(node_command("gripper_driver", params=CONFIG / "gripper_driver.yaml"))
     ros_client.service(HardwareCommand, "/sim/hardware", timeout=60)
     return driver
-
-
-def hardware_state(ros_client):
-    client = ros_client.service(HardwareCommand, "/sim/hardware")
-    resp = ros_client.call(client, HardwareCommand.Request(command="state"))
-    return list(resp.pose), resp.width
 
 
 def test_phases_in_order_and_result(launch, ros_client):

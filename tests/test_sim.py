@@ -9,7 +9,8 @@ from sculpt_robot.backends import franky_plan
 from sculpt_robot.cell import load_cell
 from sculpt_robot.demos import load_goal
 from sculpt_robot.expert import SHAPES, demonstration
-from sculpt_robot.motion import PHASES, GraspRejected, Limits, abort_plan, plan_grasp
+from sculpt_robot.motion import (PHASES, GraspRejected, Limits, abort_plan, plan_grasp,
+                                 release_plan, safe_height)
 from sculpt_robot.sim import make_clay
 from sculpt_robot.sim_cell import SimCell
 
@@ -121,6 +122,21 @@ def test_grasp_plan_phases_poses_and_limits(cell):
     abort = abort_plan((0.6, 0.0, 0.13, 0.2), limits)
     assert abort[0].command == "fingers" and abort[0].width == limits.max_opening
     assert abort[1].pose[2] == pytest.approx(0.13 + limits.clearance)
+
+
+def test_plan_from_a_hand_left_in_the_clay_opens_and_lifts_straight_up_first(cell):
+    limits = Limits.from_cell(cell.raw)
+    left = (0.58, -0.01, 0.12, 0.7)           # a driver died mid-squeeze here
+    plan = plan_grasp([0.6, 0.01, 0.13, 0.4, 0.03], limits, start_pose=left)
+    assert plan[0].command == "fingers" and plan[0].width == limits.max_opening
+    assert plan[1].command == "move" and plan[1].pose == (0.58, -0.01, safe_height(limits), 0.7)
+    assert plan[2:] == plan_grasp([0.6, 0.01, 0.13, 0.4, 0.03], limits)
+    up_high = (*limits.observation_pose, 0.0)
+    assert plan_grasp([0.6, 0.01, 0.13, 0.4, 0.03], limits, start_pose=up_high) == \
+        plan_grasp([0.6, 0.01, 0.13, 0.4, 0.03], limits)
+    release = release_plan((0.6, 0.0, 0.13, 0.2), limits)
+    assert [s.command for s in release] == ["fingers", "move"]
+    assert release[1].pose == pytest.approx((0.6, 0.0, 0.13 + limits.clearance, 0.2))
 
 
 def test_franky_plan_without_a_robot():

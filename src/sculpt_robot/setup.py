@@ -25,6 +25,8 @@ setup(
             "sculpt-render = sculpt_robot.render:main",
             "sculpt-demo = sculpt_robot.demo:main",
             "sculpt-eval = sculpt_robot.evaluate:main",
+            "sculpt-bag-repair = sculpt_robot.bag:repair_main",
+            "sculpt-soak = sculpt_robot.soak:main",
             "bringup = sculpt_robot.bringup:main",
         ],
     },

@@ -203,3 +203,24 @@ def arrays_to_cloud(xyz: np.ndarray, frame_id: str, stamp: Time | int | None = N
 def cloud_size(msg: PointCloud2) -> int:
     """Declared number of points (width * height), before any decoding."""
     return int(msg.width) * int(msg.height)
+
+
+def checked_xyz(msg: PointCloud2, what: str, min_points: int, max_points: int,
+                frame_id: str | None = None) -> np.ndarray:
+    """The finite xyz of a cloud that a node was handed, or ValueError saying what is wrong
+    with it (``what`` names it): declared size over ``max_points`` (checked before decoding),
+    a malformed layout, fewer than ``min_points`` finite points, or another frame."""
+    declared = cloud_size(msg)
+    if declared > max_points:
+        raise ValueError(f"{what} declares {declared} points, more than max_points="
+                         f"{max_points}")
+    if frame_id is not None and msg.header.frame_id != frame_id:
+        raise ValueError(f"{what} is in frame '{msg.header.frame_id}', expected '{frame_id}'")
+    try:
+        xyz = cloud_to_arrays(msg, with_rgb=False).xyz
+    except ValueError as exc:
+        raise ValueError(f"{what}: {exc}") from None
+    if len(xyz) < min_points:
+        raise ValueError(f"{what} has {len(xyz)} finite points, fewer than min_points="
+                         f"{min_points}")
+    return xyz

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import sys
 import threading
+import time
 from typing import Callable
 
 import rclpy
@@ -49,3 +50,89 @@ def wait_future(future, timeout: float, what: str = "request"):
     if not done.wait(timeout):
         raise TimeoutError(f"{what}: no answer within {timeout} s")
     return future.result()
+
+
+# Discovery is asymmetric: a client seeing the server does not mean the server has matched the
+# client's response reader yet, and Fast DDS drops a response to an unmatched reader after
+# ~100 ms ("client will not receive response"). A client that has just discovered its server
+# therefore waits this long before its first request.
+DISCOVERY_SETTLE_S = 1.0
+
+
+def wait_until_ready(client, timeout: float) -> bool:
+    """Wait for a service client's service or an action client's server; True when ready.
+
+    Already-ready clients return at once; newly discovered ones after DISCOVERY_SETTLE_S.
+    """
+    is_ready = getattr(client, "server_is_ready", None) or client.service_is_ready
+    if is_ready():
+        return True
+    waiter = getattr(client, "wait_for_server", None) or client.wait_for_service
+    if not waiter(timeout_sec=timeout):
+        return False
+    time.sleep(DISCOVERY_SETTLE_S)
+    return True
+
+
+class BackgroundNode:
+    """An rclpy node spun by a SingleThreadedExecutor in a daemon thread, for command-line
+    clients (demo, evaluation, load test) that block on futures with wait_future."""
+
+    def __init__(self, name: str, context=None):
+        from rclpy.executors import SingleThreadedExecutor
+        if context is None and not rclpy.ok():
+            rclpy.init()
+        self.context = context
+        self.node = rclpy.create_node(name, context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self._spinner = threading.Thread(target=self._spin, daemon=True)
+        self._spinner.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception:       # shutdown while spinning
+            pass
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        self._spinner.join(timeout=5.0)     # exiting with the spin thread in C++ aborts
+
+
+def make_action_client(node, action_type, name: str, **kwargs):
+    """An rclpy ActionClient safe to call from threads other than the executor's.
+
+    rclpy (Jazzy) sends a goal/cancel/result request and only then registers its future; a
+    response that the executor handles in between is dropped ("Ignoring unexpected goal
+    response") and the caller waits forever. Seen here as a lost goal response about once
+    in a few hundred goals. Sends and registrations happen under a lock, and the executor
+    passes that lock before handling a response, so its request is always registered.
+    """
+    from rclpy.action import ActionClient
+
+    class _LockedActionClient(ActionClient):
+        def __init__(self, *args, **kw):
+            self._request_lock = threading.RLock()
+            super().__init__(*args, **kw)
+
+        def send_goal_async(self, *args, **kw):
+            with self._request_lock:
+                return super().send_goal_async(*args, **kw)
+
+        def _cancel_goal_async(self, goal_handle):
+            with self._request_lock:
+                return super()._cancel_goal_async(goal_handle)
+
+        def _get_result_async(self, goal_handle):
+            with self._request_lock:
+                return super()._get_result_async(goal_handle)
+
+        async def execute(self, taken_data):
+            with self._request_lock:    # a barrier: the request of this response is registered
+                pass
+            return await super().execute(taken_data)
+
+    return _LockedActionClient(node, action_type, name, **kwargs)

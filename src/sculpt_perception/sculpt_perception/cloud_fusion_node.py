@@ -39,6 +39,7 @@ class CloudFusionNode(Node):
         self.missing_camera = p("missing_camera", "fuse_others").value
         self.publish_rate = p("publish_rate", 5.0).value
         self.capture_timeout_s = p("capture_timeout", 5.0).value
+        self.max_capture_timeout_s = p("max_capture_timeout", 30.0).value
         self.max_input_points = p("max_input_points", 2_000_000).value
         self.check_frames = p("check_frames", True).value
         output_topic = p("output_topic", "/sculpt/clay_cloud").value
@@ -75,7 +76,8 @@ class CloudFusionNode(Node):
         if self.missing_camera not in ("fuse_others", "refuse"):
             raise ValueError("parameter missing_camera must be 'fuse_others' or 'refuse', got "
                              f"{self.missing_camera!r}")
-        for name in ("sync_slop", "camera_timeout", "publish_rate", "capture_timeout"):
+        for name in ("sync_slop", "camera_timeout", "publish_rate", "capture_timeout",
+                     "max_capture_timeout", "max_input_points"):
             if self.get_parameter(name).value <= 0:
                 raise ValueError(f"parameter {name} must be > 0")
 
@@ -137,23 +139,33 @@ class CloudFusionNode(Node):
         timeout = request.timeout if request.timeout > 0 else self.capture_timeout_s
         if not np.isfinite(timeout):
             timeout = self.capture_timeout_s
+        timeout = min(timeout, self.max_capture_timeout_s)     # no request holds a thread long
         deadline = time.monotonic() + timeout
         allow = self.missing_camera == "fuse_others"
         group = None
+        dead = []
         while True:
             group = self.sync.group(self.now_ns(), not_before, allow_missing=allow)
             remaining = deadline - time.monotonic()
             if group is not None or remaining <= 0:
                 break
+            dead = self.sync.dead(self.now_ns())
+            if dead and not allow:
+                break           # refuse: a silent camera fails the capture now, not at timeout
             self.sync.wait(min(remaining, 0.1))
         if group is None and allow:
             # At the deadline, fuse whichever cameras have a cloud after not_before.
             group = self.sync.group(self.now_ns(), not_before, allow_missing=True,
                                     wait_for_live=False)
         if group is None:
+            dead = dead or self.sync.dead(self.now_ns())
             response.success = False
-            response.message = (f"no camera clouds stamped after {not_before / 1e9:.3f} s "
-                                f"within {timeout:.2f} s")
+            response.message = (
+                f"refused: no cloud for {self.camera_timeout_s} s from {', '.join(dead)} "
+                "(missing_camera=refuse)" if dead and not allow else
+                f"no camera clouds stamped after {not_before / 1e9:.3f} s within "
+                f"{timeout:.2f} s" + (f" (silent: {', '.join(dead)})" if dead else ""))
+            self.get_logger().warning(f"capture failed: {response.message}")
             return response
         try:
             response.cloud = self._fuse_group(group)

@@ -86,6 +86,7 @@ def service_latency(checkpoint: Path, runs: int) -> list[float]:
     import rclpy
     from sculpt_msgs.srv import PredictGrasps
 
+    from sculpt_msgs_py.runtime import wait_until_ready
     from sculpt_msgs_py.point_cloud2 import arrays_to_cloud
     from sculpt_msgs_py.paths import config_dir
     ros = {"ROS_DOMAIN_ID": str(90 + os.getpid() % 10),
@@ -101,7 +102,7 @@ def service_latency(checkpoint: Path, runs: int) -> list[float]:
         rclpy.init(domain_id=int(env["ROS_DOMAIN_ID"]))
         node = rclpy.create_node("bench_client")
         client = node.create_client(PredictGrasps, "/sculpt/predict_grasps")
-        if not client.wait_for_service(timeout_sec=120):
+        if not wait_until_ready(client, 120):
             raise RuntimeError("policy_server did not come up")
         state, goal = clouds()
         req = PredictGrasps.Request()

@@ -19,7 +19,7 @@ from sculpt_msgs.srv import PredictGrasps
 from visualization_msgs.msg import Marker, MarkerArray
 
 from sculpt_msgs_py.grasp import grasp_to_vector, vector_to_grasp
-from sculpt_msgs_py.point_cloud2 import cloud_size, cloud_to_arrays
+from sculpt_msgs_py.point_cloud2 import checked_xyz
 from sculpt_msgs_py.runtime import run_node
 
 from .registry import make_predictor
@@ -30,18 +30,10 @@ class RequestError(ValueError):
 
 
 def validate_cloud(msg, what: str, min_points: int, max_points: int) -> np.ndarray:
-    declared = cloud_size(msg)
-    if declared > max_points:
-        raise RequestError(f"{what} declares {declared} points, more than max_points="
-                           f"{max_points}")
     try:
-        xyz = cloud_to_arrays(msg, with_rgb=False).xyz
+        return checked_xyz(msg, what, min_points, max_points)
     except ValueError as exc:
-        raise RequestError(f"{what}: {exc}") from None
-    if len(xyz) < min_points:
-        raise RequestError(f"{what} has {len(xyz)} finite points, fewer than min_points="
-                           f"{min_points}")
-    return xyz
+        raise RequestError(str(exc)) from None
 
 
 class PolicyServer(Node):

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import math
 
+from sculpt_msgs_py.runtime import wait_future, wait_until_ready
+
 
 class BackendError(RuntimeError):
     pass
@@ -29,10 +31,9 @@ class RosHardwareBackend:
         self.service, self.timeout = service, timeout
 
     def wait_ready(self, timeout: float) -> bool:
-        return self.client.wait_for_service(timeout_sec=timeout)
+        return wait_until_ready(self.client, timeout)
 
     def _wait(self, future, what: str, timeout: float):
-        from sculpt_msgs_py.runtime import wait_future
         try:
             return wait_future(future, timeout, f"hardware '{what}'")
         except TimeoutError as exc:
@@ -44,8 +45,7 @@ class RosHardwareBackend:
                 raise BackendError(f"hardware stop service {self.service}/stop is not available")
             self._wait(self.stop_client.call_async(self.trigger.Request()), "stop", 5.0)
             return [], 0.0
-        if not self.client.service_is_ready() and \
-                not self.client.wait_for_service(timeout_sec=min(self.timeout, 30.0)):
+        if not wait_until_ready(self.client, min(self.timeout, 30.0)):
             raise BackendError(f"hardware service {self.service} is not available")
         req = self.srv_type.Request(command=command, pose=[float(v) for v in pose],
                                     width=float(width), speed=float(speed), force=float(force))

@@ -12,7 +12,6 @@ import argparse
 import json
 import os
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -21,7 +20,8 @@ import numpy as np
 from sculpt_msgs_py.grasp import format_grasp, grasp_to_vector
 from sculpt_msgs_py.paths import config_dir
 from sculpt_msgs_py.point_cloud2 import cloud_to_arrays
-from sculpt_msgs_py.runtime import wait_future
+from sculpt_msgs_py.runtime import (BackgroundNode, make_action_client, wait_future,
+                                    wait_until_ready)
 
 from .bringup import Bringup
 from .render import render_strip
@@ -29,9 +29,6 @@ from .render import render_strip
 
 def run_demo(goals, max_grasps: int, policy: str, out: Path, timeout: float = 900.0,
              overrides: dict | None = None, echo_logs: bool = False) -> dict:
-    import rclpy
-    from rclpy.action import ActionClient
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import PointCloud2
     from sculpt_msgs.action import Sculpt
@@ -44,31 +41,27 @@ def run_demo(goals, max_grasps: int, policy: str, out: Path, timeout: float = 90
     os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE",
                           str(config_dir() / "fastdds_large_data.xml"))
     cell.start()
-    rclpy.init()
-    node = rclpy.create_node("sculpt_demo")
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    spin = threading.Thread(target=executor.spin, daemon=True)
-    spin.start()
+    ros = BackgroundNode("sculpt_demo")
+    node = ros.node
     states: list[np.ndarray] = []
     qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
     node.create_subscription(PointCloud2, "/sculpt/loop/state",
                              lambda m: states.append(cloud_to_arrays(m, False).xyz), qos)
-    client = ActionClient(node, Sculpt, "/sculpt/sculpt")
+    client = make_action_client(node, Sculpt, "/sculpt/sculpt")
     reset = node.create_client(Trigger, "/sim/reset")
     results = {"goals": {}, "policy": policy}
     try:
         print("[demo] starting the simulated cell (fake_hardware, cloud_fusion, "
               "policy_server, gripper_driver, sculpt_loop) ...", flush=True)
         deadline = time.monotonic() + 180
-        while not client.wait_for_server(timeout_sec=1.0):
+        while not wait_until_ready(client, 1.0):
             if cell.dead() or time.monotonic() > deadline:
                 raise RuntimeError(f"the cell did not come up (dead: {cell.dead()}); "
                                    f"see {out / 'cell.log'}")
         for i, name in enumerate(goals):
             if i > 0:
-                reset.wait_for_service(timeout_sec=30)
+                wait_until_ready(reset, 30)
                 wait_future(reset.call_async(Trigger.Request()), 60, "/sim/reset")
                 time.sleep(1.0)
             states.clear()
@@ -114,9 +107,7 @@ def run_demo(goals, max_grasps: int, policy: str, out: Path, timeout: float = 90
             if not res.success:
                 break
     finally:
-        executor.shutdown(timeout_sec=1)
-        node.destroy_node()
-        rclpy.try_shutdown()
+        ros.close()
         codes = cell.stop()
         log.close()
     results["total_seconds"] = time.monotonic() - t_start

@@ -1,11 +1,14 @@
 """sculpt-eval: closed-loop evaluation in the simulated cell, tables like the paper's I/II.
 
     sculpt-eval --data DATA --out out/eval [--shapes x line cone] [--runs 5]
-        [--policy NAME=SPEC ...] [--max-grasps 12] [--observation cameras|truth]
+        [--policy NAME=SPEC ...] [--max-grasps 12] [--observation cameras|truth] [--ros]
 
-Each policy (spec as for policy_server: a checkpoint dir, heuristic[:mode], vinn:ckpt:data)
-sculpts each shape from a fresh block N times (seeds recorded) through the loop library
-(sculpt_robot.loop; the same loop the ROS node runs). The demonstrations themselves are scored
+Each policy (spec as for policy_server: a checkpoint dir, heuristic[:mode], vinn:ckpt:data;
+``{shape}`` in a spec is replaced by the shape, for single-goal policies) sculpts each shape
+from a fresh block N times (seeds recorded) through the loop library (sculpt_robot.loop; the
+same loop the ROS node runs), or with ``--ros`` through the whole ROS graph (bringup_sim:
+cameras -> cloud_fusion -> policy_server -> gripper_driver, sculpt_loop's action; slower).
+Without --policy: the five policies of the paper's tables (DEFAULT_POLICIES). The demonstrations themselves are scored
 as the "demo" row, and the noise floor (two samplings of one surface) is reported.
 Outputs in --out: results.json (every run; the command resumes from it), tables.md,
 final_shapes.png (final clouds per policy next to the goal), tsne.png (encoder embeddings
@@ -14,6 +17,7 @@ of demonstration states coloured by state index, the paper's Fig. 4).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 from pathlib import Path
 
@@ -27,20 +31,33 @@ from sculpt_policy.registry import make_predictor, resolve_model_path
 from . import loop
 from .demos import load_goal
 from .expert import demonstration
+from .motion import GraspRejected, Limits, check_grasp
 from .sim_cell import SimCell
 
 SHAPE_DIRS = {"x": "X", "line": "Line", "cone": "Cone"}
+DEFAULT_POLICIES = {"diffusion (S)": "models/single_{shape}", "diffusion (M)": "models/compact",
+                    "ACT (M)": "models/act_compact", "VINN": "vinn:models/compact:{data}",
+                    "heuristic": "heuristic:radial"}
+
+
+def resolve_spec(spec: str, shape: str, data: Path) -> str:
+    return spec.replace("{shape}", shape).replace("{data}", str(data))
 
 
 def run_episode(sim, predictor, goal, seed, max_grasps, observation):
     """One closed-loop episode in the simulated cell; returns a JSON-able record."""
     sim.reset(seed)
     clock = {"t": 0}
+    limits = Limits.from_cell(sim.cell.raw)
 
     def capture(_not_before):
         return sim.observe(mode=observation)
 
     def execute(grasp):
+        try:                        # what the driver would refuse, refused here too
+            check_grasp(grasp, limits)
+        except GraspRejected as exc:
+            raise loop.LoopAborted(f"grasp failed: rejected: {exc}") from None
         sim.grasp(grasp)
         clock["t"] += 1
         return clock["t"]
@@ -52,31 +69,40 @@ def run_episode(sim, predictor, goal, seed, max_grasps, observation):
         times.append(p.inference_time)
         return p
 
-    out = loop.sculpt(goal, capture, predict, execute, loop.LoopSettings(max_grasps=max_grasps))
+    try:
+        out = loop.sculpt(goal, capture, predict, execute,
+                          loop.LoopSettings(max_grasps=max_grasps))
+        failed = False
+    except loop.LoopAborted as exc:          # scored where it stopped, and counted as failed
+        out, failed = exc.partial, True
+        out.stop_reason = f"aborted: {exc}"
     return {"seed": seed, "grasps": [r.grasp.tolist() for r in out.grasps],
-            "n_grasps": len(out.grasps), "stop_reason": out.stop_reason,
+            "n_grasps": len(out.grasps), "stop_reason": out.stop_reason, "failed": failed,
             "inference_time": float(np.mean(times)) if times else 0.0,
             "final_state": np.round(out.final_state, 5).tolist(), **out.metrics}
 
 
 def summarise(runs) -> dict:
     keys = ("chamfer", "emd", "hausdorff", "n_grasps", "inference_time")
-    return {k: (float(np.mean([r[k] for r in runs])), float(np.std([r[k] for r in runs])))
-            for k in keys}
+    out = {k: (float(np.mean([r[k] for r in runs])), float(np.std([r[k] for r in runs])))
+           for k in keys}
+    out["runs"], out["failed"] = len(runs), sum(bool(r.get("failed")) for r in runs)
+    return out
 
 
 def markdown_tables(summary: dict, noise: dict) -> str:
     lines = []
     for shape, rows in summary.items():
         lines += [f"### {SHAPE_DIRS[shape]}", "",
-                  "| policy | CD | EMD | Hausdorff | # grasps | inference (s) |",
-                  "| --- | --- | --- | --- | --- | --- |"]
+                  "| policy | CD | EMD | Hausdorff | # grasps | inference (s) | runs (failed) |",
+                  "| --- | --- | --- | --- | --- | --- | --- |"]
         for name, s in rows.items():
             lines.append(f"| {name} | {s['chamfer'][0]:.4f} ± {s['chamfer'][1]:.4f} | "
                          f"{s['emd'][0]:.4f} ± {s['emd'][1]:.4f} | "
                          f"{s['hausdorff'][0]:.4f} ± {s['hausdorff'][1]:.4f} | "
                          f"{s['n_grasps'][0]:.1f} ± {s['n_grasps'][1]:.1f} | "
-                         f"{s['inference_time'][0]:.3f} ± {s['inference_time'][1]:.3f} |")
+                         f"{s['inference_time'][0]:.3f} ± {s['inference_time'][1]:.3f} | "
+                         f"{s['runs']} ({s['failed']}) |")
         n = noise[shape]
         lines += ["", f"Noise floor (two samplings of the goal surface): CD {n['chamfer']:.4f},"
                   f" EMD {n['emd']:.4f}, Hausdorff {n['hausdorff']:.4f} (m).", ""]
@@ -152,26 +178,39 @@ def main(argv=None) -> None:
     parser.add_argument("--max-grasps", type=int, default=12)
     parser.add_argument("--observation", choices=("cameras", "truth"), default="cameras")
     parser.add_argument("--tsne", default="models/compact", help="checkpoint for tsne.png")
+    parser.add_argument("--ros", action="store_true",
+                        help="run the episodes through the ROS graph (cameras observation)")
     args = parser.parse_args(argv)
-    specs = dict(p.split("=", 1) for p in args.policy) or {
-        "diffusion (M)": "models/compact", "heuristic": "heuristic:radial"}
+    specs = dict(p.split("=", 1) for p in args.policy) or dict(DEFAULT_POLICIES)
     args.out.mkdir(parents=True, exist_ok=True)
     results_path = args.out / "results.json"
     results = json.loads(results_path.read_text()) if results_path.exists() else {}
     sim = SimCell(seed=0)
     goals = {s: load_goal(s) for s in args.shapes}
-    predictors = {}
     jobs = [(s, n, r) for s in args.shapes for n in specs for r in range(args.runs)]
     todo = [j for j in jobs if len(results.get(j[0], {}).get(j[1], [])) <= j[2]]
-    for shape, name, run in tqdm(todo, desc="episodes", unit="episode"):
-        if name not in predictors:
-            predictors[name] = make_predictor(specs[name])
-        record = run_episode(sim, predictors[name], goals[shape], 1000 + run,
-                             args.max_grasps, args.observation)
-        results.setdefault(shape, {}).setdefault(name, []).append(record)
-        tmp = results_path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(results))
-        tmp.replace(results_path)              # resumable: every episode is saved
+    resolved = {(s, n): resolve_spec(specs[n], s, args.data) for s, n, _ in todo}
+    if args.ros:
+        from .ros_eval import RosEpisodes
+        server_names = {spec: f"p{i}" for i, spec in enumerate(sorted(set(resolved.values())))}
+        runner = RosEpisodes({v: k for k, v in server_names.items()}, args.out / "cell.log")
+    else:
+        runner = contextlib.nullcontext()
+    predictors = {}
+    with runner as ros:
+        for shape, name, run in tqdm(todo, desc="episodes", unit="episode"):
+            spec = resolved[(shape, name)]
+            if ros is not None:
+                record = ros.run(server_names[spec], shape, 1000 + run, args.max_grasps)
+            else:
+                if spec not in predictors:
+                    predictors[spec] = make_predictor(spec)
+                record = run_episode(sim, predictors[spec], goals[shape], 1000 + run,
+                                     args.max_grasps, args.observation)
+            results.setdefault(shape, {}).setdefault(name, []).append(record)
+            tmp = results_path.with_suffix(".tmp")
+            tmp.write_text(json.dumps(results))
+            tmp.replace(results_path)              # resumable: every episode is saved
     demos = read_demos(args.data)
     summary, noise = {}, {}
     for shape in args.shapes:

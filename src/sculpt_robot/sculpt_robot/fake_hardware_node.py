@@ -55,10 +55,15 @@ class FakeHardware(Node):
         resolution = p("camera_resolution", "640x480").value
         max_range = p("camera_max_range", 3.0).value
         self.organized = p("organized", True).value
+        # Fault drills: cameras named here stop publishing (as if unplugged); settable live.
+        self.muted = self._parse_muted(p("muted_cameras", "").value)
+        self.add_on_set_parameters_callback(self._on_parameters)
         if self.mode not in ("sim", "replay"):
             raise ValueError(f"parameter mode must be 'sim' or 'replay', got {self.mode!r}")
         if rate <= 0:
             raise ValueError("parameter camera_rate must be > 0")
+        if time_scale < 0 or self.reset_jitter < 0:
+            raise ValueError("parameters time_scale and reset_jitter must be >= 0")
         with open(config_path(cell_file)) as f:
             self.cell_raw = yaml.safe_load(f)
         if resolution not in D415_DEPTH_MODES:
@@ -67,6 +72,9 @@ class FakeHardware(Node):
         self.cell_raw["camera_model"].update(D415_DEPTH_MODES[resolution],
                                              max_range=float(max_range))
         self.cams = self.cell_raw["cameras"]
+        unknown = self.muted - {c["name"] for c in self.cams}
+        if unknown:
+            raise ValueError(f"parameter muted_cameras names unknown cameras {sorted(unknown)}")
         self.pubs = [self.create_publisher(PointCloud2, c["topic"], qos_profile_sensor_data)
                      for c in self.cams]
         self._frames_lock = threading.Lock()
@@ -120,12 +128,31 @@ class FakeHardware(Node):
         with self._frames_lock:
             self.frames = [recorded.get(c["topic"]) for c in self.cams]
 
+    @staticmethod
+    def _parse_muted(value: str) -> set[str]:
+        return {name.strip() for name in value.split(",") if name.strip()}
+
+    def _on_parameters(self, params):
+        from rcl_interfaces.msg import SetParametersResult
+        for param in params:
+            if param.name == "seed":        # the next /sim/reset starts a block of this seed
+                self.seed, self.resets = int(param.value), -1
+            if param.name == "muted_cameras":
+                muted = self._parse_muted(str(param.value))
+                unknown = muted - {c["name"] for c in self.cams}
+                if unknown:
+                    return SetParametersResult(successful=False,
+                                               reason=f"unknown cameras {sorted(unknown)}")
+                self.muted = muted
+                self.get_logger().warning(f"muted cameras: {sorted(muted) or 'none'}")
+        return SetParametersResult(successful=True)
+
     def publish(self) -> None:
         stamp = self.get_clock().now().to_msg()
         with self._frames_lock:
             frames = list(self.frames)
-        for pub, msg in zip(self.pubs, frames):
-            if msg is None:
+        for cam, pub, msg in zip(self.cams, self.pubs, frames):
+            if msg is None or cam["name"] in self.muted:
                 continue
             msg.header.stamp = stamp
             pub.publish(msg)

@@ -2,7 +2,9 @@
 
 One goal at a time (others are rejected, with the reason logged); feedback per phase; cancel is
 a safe abort (fingers open, retreat); e-stop (/sculpt/estop, std_srvs/Trigger) stops motion at
-once and refuses goals until /sculpt/reset_estop. Grasps outside the workspace limits of the
+once, then (``estop_release``, default on) opens the fingers and lifts straight up off the clay,
+and refuses goals until /sculpt/reset_estop. Each grasp is planned from the hand's measured
+pose, so a driver restarted after dying mid-squeeze first opens and lifts straight up. Grasps outside the workspace limits of the
 cell config are aborted with the limit they break, whoever sends them. The plan comes from
 sculpt_robot.motion; the backend (sim: fake_hardware, franky: a Franka) executes its steps.
 """
@@ -23,7 +25,7 @@ from sculpt_msgs_py.paths import config_path
 from sculpt_msgs_py.runtime import run_node
 
 from .backends import BackendError
-from .motion import GraspRejected, Limits, abort_plan, plan_grasp
+from .motion import GraspRejected, Limits, abort_plan, plan_grasp, release_plan
 
 
 class GripperDriver(Node):
@@ -35,6 +37,9 @@ class GripperDriver(Node):
         hardware_service = p("hardware_service", "/sim/hardware").value
         robot_ip = p("robot_ip", "172.16.0.2").value
         timeout = p("command_timeout", 60.0).value
+        self.estop_release = p("estop_release", True).value
+        if not timeout > 0:
+            raise ValueError(f"parameter command_timeout must be > 0, got {timeout!r}")
         with open(config_path(cell_file)) as f:
             self.limits = Limits.from_cell(yaml.safe_load(f))
         self.hw_group = ReentrantCallbackGroup()
@@ -71,19 +76,20 @@ class GripperDriver(Node):
     def on_cancel(self, _):
         return CancelResponse.ACCEPT
 
-    def _run(self, steps, goal_handle=None, start_progress=0.0):
+    def _run(self, steps, goal_handle=None, start_progress=0.0, stoppable=True):
+        stopped = self.estopped.is_set if stoppable else (lambda: False)
         for i, step in enumerate(steps):
             if goal_handle is not None:
                 if goal_handle.is_cancel_requested:
                     return "canceled"
                 goal_handle.publish_feedback(ExecuteGrasp.Feedback(
                     phase=step.phase, progress=float(start_progress + i / len(steps))))
-            if self.estopped.is_set():
+            if stopped():
                 return "e-stop"
             if step.command == "wait":
                 deadline = time.monotonic() + step.duration
                 while time.monotonic() < deadline:
-                    if self.estopped.is_set():
+                    if stopped():
                         return "e-stop"
                     if goal_handle is not None and goal_handle.is_cancel_requested:
                         return "canceled"
@@ -104,10 +110,13 @@ class GripperDriver(Node):
         try:
             grasp = grasp_to_vector(goal_handle.request.grasp)
             try:
-                plan = plan_grasp(grasp, self.limits, goal_handle.request.speed_scale)
-            except GraspRejected as exc:
+                self.pose = tuple(self.backend.command("state")[0]) or self.pose
+                plan = plan_grasp(grasp, self.limits, goal_handle.request.speed_scale,
+                                  start_pose=self.pose[:4])
+            except (BackendError, GraspRejected) as exc:
                 goal_handle.abort()
-                result.message = f"rejected: {exc}"
+                rejected = isinstance(exc, GraspRejected)
+                result.message = f"{'rejected' if rejected else 'hardware unavailable'}: {exc}"
                 self.get_logger().warning(result.message)
                 return result
             try:
@@ -115,7 +124,9 @@ class GripperDriver(Node):
             except BackendError as exc:
                 stopped = f"hardware error: {exc}"
             if self.estopped.is_set():
-                stopped = "e-stop"          # stay where the stop left the arm
+                stopped = "e-stop"
+                if self.estop_release:      # motion has stopped; now free the clay, slowly
+                    self._release_after_estop()
             if stopped == "canceled":
                 self._safe_abort()
                 goal_handle.canceled()
@@ -124,7 +135,9 @@ class GripperDriver(Node):
                 if stopped != "e-stop":
                     self._safe_abort()
                 goal_handle.abort()
-                result.message = "e-stop: motion stopped" if stopped == "e-stop" else stopped
+                result.message = ("e-stop: motion stopped" +
+                                  (", fingers opened and lifted" if self.estop_release else "")
+                                  if stopped == "e-stop" else stopped)
             else:
                 goal_handle.publish_feedback(ExecuteGrasp.Feedback(phase="retreat", progress=1.0))
                 goal_handle.succeed()
@@ -140,6 +153,13 @@ class GripperDriver(Node):
             self._run(abort_plan(self.pose[:4], self.limits))
         except BackendError as exc:
             self.get_logger().error(f"safe abort failed: {exc}")
+
+    def _release_after_estop(self):
+        try:
+            self.pose = tuple(self.backend.command("state")[0]) or self.pose
+            self._run(release_plan(self.pose[:4], self.limits), stoppable=False)
+        except BackendError as exc:
+            self.get_logger().error(f"release after e-stop failed: {exc}")
 
     def estop(self, request, response):
         self.estopped.set()

@@ -53,13 +53,19 @@ class LoopResult:
 
 def sculpt(goal: np.ndarray, capture: Callable, predict: Callable, execute: Callable,
            settings: LoopSettings, on_grasp: Callable | None = None,
-           cancelled: Callable[[], bool] = lambda: False, with_emd: bool = True) -> LoopResult:
+           cancelled: Callable[[], bool] = lambda: False, with_emd: bool = True,
+           confirm_policy: Callable[[], None] | None = None) -> LoopResult:
     """capture(not_before_ns) -> (N, 3); predict(state, goal, previous) -> Prediction;
-    execute(grasp) -> end time (ns, the clock capture compares with)."""
+    execute(grasp) -> end time (ns, the clock capture compares with).
+
+    ``confirm_policy()`` runs before each queued grasp of a chunk (all but the first) and
+    raises LoopAborted when the policy that predicted the chunk is gone: a chunk is a plan for
+    states its policy expected, and nothing it predicted runs once it cannot be asked again.
+    """
     result = LoopResult()
     try:
         return _run(result, goal, capture, predict, execute, settings, on_grasp, cancelled,
-                    with_emd)
+                    with_emd, confirm_policy)
     except LoopAborted as exc:
         if result.final_state is not None:
             result.metrics = all_metrics(result.final_state, goal, with_emd=with_emd)
@@ -67,7 +73,8 @@ def sculpt(goal: np.ndarray, capture: Callable, predict: Callable, execute: Call
         raise
 
 
-def _run(result, goal, capture, predict, execute, settings, on_grasp, cancelled, with_emd):
+def _run(result, goal, capture, predict, execute, settings, on_grasp, cancelled, with_emd,
+         confirm_policy):
     state = capture(0)
     result.final_state = state
     result.initial_state = state
@@ -96,9 +103,11 @@ def _run(result, goal, capture, predict, execute, settings, on_grasp, cancelled,
                                   f"{empty} times in a row")
             continue
         empty = 0
-        for grasp in chunk:
+        for i, grasp in enumerate(chunk):
             if len(result.grasps) >= settings.max_grasps or cancelled():
                 break
+            if i > 0 and confirm_policy is not None:
+                confirm_policy()
             t0 = time.monotonic()
             last_end = execute(np.asarray(grasp, dtype=np.float64))
             previous = np.asarray(grasp, dtype=np.float64)

@@ -60,6 +60,11 @@ class Step:
     duration: float = 0.0   # for "wait"
 
 
+# A policy whose normaliser spans the workspace lands on its edge up to float rounding
+# (0.6800000000000002); a micrometre/microradian is no motion anyone can see.
+LIMIT_TOLERANCE = 1e-6
+
+
 def check_grasp(grasp, limits: Limits) -> np.ndarray:
     """The grasp as a 5-vector with yaw wrapped, or GraspRejected naming the broken limit."""
     g = np.asarray(grasp, dtype=np.float64).reshape(-1)
@@ -70,15 +75,26 @@ def check_grasp(grasp, limits: Limits) -> np.ndarray:
     g[3] = wrap_yaw(g[3])
     for i, name in enumerate(("x", "y", "z", "yaw", "width")):
         lo, hi = getattr(limits, name)
-        if not lo <= g[i] <= hi:
+        if not lo - LIMIT_TOLERANCE <= g[i] <= hi + LIMIT_TOLERANCE:
             unit = "rad" if name == "yaw" else "m"
             raise GraspRejected(f"grasp {name}={g[i]:.4f} {unit} outside the workspace limit "
                                 f"[{lo:.4f}, {hi:.4f}]")
     return g
 
 
-def plan_grasp(grasp, limits: Limits, speed_scale: float = 1.0) -> list[Step]:
-    """The checked plan for one squeeze. speed_scale in (0, 1] (0 means 1)."""
+def safe_height(limits: Limits) -> float:
+    """Above any grasp's approach height: from here the hand moves sideways without the clay."""
+    return limits.z[1] + limits.clearance
+
+
+def plan_grasp(grasp, limits: Limits, speed_scale: float = 1.0,
+               start_pose=None) -> list[Step]:
+    """The checked plan for one squeeze. speed_scale in (0, 1] (0 means 1).
+
+    ``start_pose`` (x, y, z, yaw): where the hand is now. Below the safe height (a driver
+    restarted after dying mid-squeeze) the plan first opens the fingers and lifts straight up,
+    so it never drags the fingers sideways through the clay.
+    """
     if speed_scale == 0:
         speed_scale = 1.0
     if not (0 < speed_scale <= 1) or not math.isfinite(speed_scale):
@@ -88,7 +104,12 @@ def plan_grasp(grasp, limits: Limits, speed_scale: float = 1.0) -> list[Step]:
     vg = limits.max_gripper_speed * speed_scale
     above = (x, y, z + limits.clearance, yaw)
     ox, oy, oz = limits.observation_pose
-    return [
+    lift = []
+    if start_pose is not None and start_pose[2] < safe_height(limits) - 1e-4:
+        sx, sy, _, syaw = start_pose
+        lift = [Step("approach", "fingers", width=limits.max_opening, speed=vg),
+                Step("approach", "move", pose=(sx, sy, safe_height(limits), syaw), speed=v * 0.5)]
+    return lift + [
         Step("approach", "fingers", width=limits.max_opening, speed=vg),
         Step("approach", "move", pose=above, speed=v),
         Step("descend", "move", pose=(x, y, z, yaw), speed=v * 0.5),
@@ -100,13 +121,18 @@ def plan_grasp(grasp, limits: Limits, speed_scale: float = 1.0) -> list[Step]:
     ]
 
 
-def abort_plan(pose, limits: Limits) -> list[Step]:
-    """Safe abort from wherever the hand is: open the fingers, then retreat straight up and to
-    the observation pose."""
+def release_plan(pose, limits: Limits) -> list[Step]:
+    """Free the clay from wherever the hand is: open the fingers, then lift straight up by the
+    clearance (slowly; no sideways motion). What an e-stop does after stopping."""
     x, y, z, yaw = pose
-    ox, oy, oz = limits.observation_pose
     return [Step("release", "fingers", width=limits.max_opening,
                  speed=limits.max_gripper_speed),
             Step("retreat", "move", pose=(x, y, z + limits.clearance, yaw),
-                 speed=limits.max_speed * 0.5),
-            Step("retreat", "move", pose=(ox, oy, oz, 0.0), speed=limits.max_speed)]
+                 speed=limits.max_speed * 0.5)]
+
+
+def abort_plan(pose, limits: Limits) -> list[Step]:
+    """Safe abort from wherever the hand is: release, then back to the observation pose."""
+    ox, oy, oz = limits.observation_pose
+    return release_plan(pose, limits) + [
+        Step("retreat", "move", pose=(ox, oy, oz, 0.0), speed=limits.max_speed)]

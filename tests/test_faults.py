@@ -1,0 +1,150 @@
+"""Faults during a sculpt episode, each in real processes: a camera unplugged, the policy
+server killed, the driver killed and restarted, cancel and e-stop mid-squeeze, and the
+recording process killed with SIGKILL."""
+import time
+
+import pytest
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rosbags.rosbag2 import Reader
+from action_msgs.msg import GoalStatus
+from std_srvs.srv import Trigger
+
+from cell_graph import hardware_state, launch_graph, launch_node, sculpt, start_sculpt
+from sculpt_robot.bag import episode_states, is_finished, read_episode
+
+pytestmark = [pytest.mark.ros, pytest.mark.fault]
+CAMERAS = [f"/cam{i}/camera/depth/color/points" for i in range(1, 5)]
+# Short timeouts so that each fault shows within seconds.
+LOOP = ["-p", "execute_stall_timeout:=6.0", "-p", "policy_ping_timeout:=3.0",
+        "-p", "predict_timeout:=15.0", "-p", "capture_timeout:=5.0"]
+SLOW_ARM = ["-p", "time_scale:=0.5", "-p", "camera_rate:=2.0"]     # ~6 s per grasp
+OPEN, OBSERVATION_Z, CLEARANCE = 0.08, 0.425, 0.08
+
+
+def wait_result(ros_client, handle, timeout=120):
+    return ros_client.wait_future(handle.get_result_async(), timeout)
+
+
+def wait_squeezing(ros_client, timeout=120):
+    """Poll the sim arm until the fingers are closed on the clay (hold phase); its pose."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        pose, width = hardware_state(ros_client)
+        if width < OPEN - 1e-3 and pose[2] < 0.2:
+            return pose
+        time.sleep(0.05)
+    raise TimeoutError("the arm never squeezed")
+
+
+def set_parameter(ros_client, node: str, name: str, value: str):
+    client = ros_client.service(SetParameters, f"/{node}/set_parameters")
+    req = SetParameters.Request(parameters=[Parameter(name=name, value=ParameterValue(
+        type=ParameterType.PARAMETER_STRING, string_value=value))])
+    assert ros_client.call(client, req).results[0].successful
+
+
+def test_camera_unplugged_mid_episode_aborts_naming_it(launch, ros_client):
+    launch_graph(launch, SLOW_ARM, cloud_fusion=["-p", "missing_camera:=refuse"],
+                 sculpt_loop=LOOP)
+    handle, feedback = start_sculpt(ros_client, "x", 6)
+    ros_client.wait_for(lambda: feedback, 120, "first grasp")
+    set_parameter(ros_client, "fake_hardware", "muted_cameras", "cam2")
+    res = wait_result(ros_client, handle)
+    assert res.status == GoalStatus.STATUS_ABORTED
+    assert "capture failed" in res.result.message and "cam2" in res.result.message
+    assert 1 <= res.result.grasps_executed < 6 and res.result.chamfer > 0
+
+
+def test_camera_unplugged_fused_around_by_default(launch, ros_client):
+    launch_graph(launch, ["-p", "camera_rate:=2.0", "-p", "muted_cameras:=cam3"],
+                 sculpt_loop=LOOP)
+    result, feedback = sculpt(ros_client, "x", 2)
+    assert result.success and result.grasps_executed == 2
+
+
+def test_policy_server_killed_mid_episode_no_stale_grasps(launch, ros_client):
+    procs = launch_graph(
+        launch, SLOW_ARM, sculpt_loop=LOOP,
+        policy_server=["-p", "policies:=['compact=models/compact']",
+                       "-p", "default_policy:=compact"])
+    handle, feedback = start_sculpt(ros_client, "x", 8)
+    ros_client.wait_for(lambda: feedback, 180, "first grasp")
+    procs["policy_server"].kill()
+    executed_at_kill = len(feedback)
+    res = wait_result(ros_client, handle)
+    assert res.status == GoalStatus.STATUS_ABORTED
+    assert "policy" in res.result.message or "prediction" in res.result.message
+    # At most the grasp already under way when the server died; nothing queued after it.
+    assert res.result.grasps_executed <= executed_at_kill + 1
+
+
+def test_driver_killed_mid_squeeze_then_restarted(launch, ros_client):
+    procs = launch_graph(launch, SLOW_ARM, sculpt_loop=LOOP)
+    handle, _ = start_sculpt(ros_client, "x", 5)
+    wait_squeezing(ros_client)
+    procs["gripper_driver"].kill()
+    t0 = time.monotonic()
+    res = wait_result(ros_client, handle, 60)
+    assert res.status == GoalStatus.STATUS_ABORTED
+    assert "gripper driver silent" in res.result.message
+    assert time.monotonic() - t0 < 30
+    pose, width = hardware_state(ros_client)
+    assert pose[2] < 0.2 and width < OPEN          # left down in the clay, fingers closed
+    launch_node(launch, "gripper_driver")
+    result, _ = sculpt(ros_client, "x", 1)          # lifts out first, then sculpts
+    assert result.success and result.grasps_executed == 1
+    pose, width = hardware_state(ros_client)
+    assert width == pytest.approx(OPEN) and pose[2] == pytest.approx(OBSERVATION_Z)
+
+
+def test_cancel_mid_squeeze_opens_and_retreats(launch, ros_client):
+    launch_graph(launch, SLOW_ARM, sculpt_loop=LOOP)
+    handle, _ = start_sculpt(ros_client, "x", 5)
+    wait_squeezing(ros_client)
+    ros_client.wait_future(handle.cancel_goal_async(), 10)
+    res = wait_result(ros_client, handle, 60)
+    assert res.status == GoalStatus.STATUS_CANCELED and "canceled" in res.result.message
+    pose, width = hardware_state(ros_client)
+    assert width == pytest.approx(OPEN) and pose[2] == pytest.approx(OBSERVATION_Z)
+
+
+def test_estop_mid_squeeze_opens_lifts_and_refuses_until_reset(launch, ros_client):
+    launch_graph(launch, SLOW_ARM, sculpt_loop=LOOP)
+    handle, _ = start_sculpt(ros_client, "x", 5)
+    squeeze = wait_squeezing(ros_client)
+    estop = ros_client.service(Trigger, "/sculpt/estop")
+    assert ros_client.call(estop, Trigger.Request()).success
+    res = wait_result(ros_client, handle, 60)
+    assert res.status == GoalStatus.STATUS_ABORTED and "e-stop" in res.result.message
+    pose, width = hardware_state(ros_client)
+    assert width == pytest.approx(OPEN)
+    assert pose[:2] == pytest.approx(squeeze[:2]) and \
+        pose[2] == pytest.approx(squeeze[2] + CLEARANCE)            # straight up, no further
+    result, _ = sculpt(ros_client, "x", 1)
+    assert not result.success and "e-stop" in result.message
+    reset = ros_client.service(Trigger, "/sculpt/reset_estop")
+    assert ros_client.call(reset, Trigger.Request()).success
+    result, _ = sculpt(ros_client, "x", 1)
+    assert result.success
+
+
+def test_recorder_killed_bag_readable_and_repaired(launch, ros_client, tmp_path):
+    record = tmp_path / "episodes"
+    procs = launch_graph(launch, ["-p", "camera_rate:=2.0"],
+                         sculpt_loop=LOOP + ["-p", f"record_dir:={record}"])
+    handle, feedback = start_sculpt(ros_client, "x", 8)
+    ros_client.wait_for(lambda: len(feedback) >= 2, 180, "two grasps")
+    procs["sculpt_loop"].kill()
+    [episode] = list(record.iterdir())
+    assert not is_finished(episode)
+    states, goal = episode_states(episode, CAMERAS)
+    assert goal is not None
+    complete = [s for s in states if s["fused"] is not None and len(s["cameras"]) == 4]
+    assert len(complete) >= 3 and sum(s["grasp_after"] is not None for s in states) >= 2
+    scanned = len(list(read_episode(episode)))
+    launch_node(launch, "sculpt_loop", LOOP + ["-p", f"record_dir:={record}"])
+    ros_client.wait_for(lambda: is_finished(episode), 60, "repair at start-up")
+    assert (record / f"{episode.name}.unfinished").is_dir()          # original kept
+    with Reader(episode) as reader:                                  # any rosbag2 reader
+        assert reader.message_count == scanned
