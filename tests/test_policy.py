@@ -76,6 +76,10 @@ def test_normalizer_round_trip_and_constant_dims():
     np.testing.assert_allclose(n.denormalize(y), data)
     n2 = MinMaxNormalizer.from_dict(n.to_dict())
     np.testing.assert_allclose(n2.denormalize(torch.tensor(y)).numpy(), data)
+    # Sampling error in a constant dimension does not move the output off the constant.
+    off = y + np.array([0.0, 0.3, 0.0])
+    np.testing.assert_allclose(n.denormalize(off)[:, 1], [1.0, 1.0])
+    np.testing.assert_allclose(n2.denormalize(torch.tensor(off)).numpy()[:, 1], [1.0, 1.0])
 
 
 def test_rotation_keeps_the_grasp_on_the_same_clay_point():

@@ -10,9 +10,13 @@ class MinMaxNormalizer:
     def __init__(self, low, high, eps: float = 1e-6):
         self.low = np.asarray(low, np.float64)
         self.high = np.asarray(high, np.float64)
-        # A constant dimension (e.g. one z for every grasp) maps to 0 instead of dividing by 0.
-        self.span = np.where(self.high - self.low > eps, self.high - self.low, 2.0)
-        self.mid = np.where(self.high - self.low > eps, (self.high + self.low) / 2, self.low)
+        # A constant dimension (e.g. one z for every grasp of a single-goal data set) normalises
+        # to 0 and denormalises to exactly that constant: the model cannot learn anything there,
+        # and its sampling error must not come back as metres.
+        varies = self.high - self.low > eps
+        self.span = np.where(varies, self.high - self.low, 2.0)
+        self.mid = np.where(varies, (self.high + self.low) / 2, self.low)
+        self.out_scale = np.where(varies, self.span / 2, 0.0)
 
     @classmethod
     def fit(cls, data, margin: float = 0.0) -> "MinMaxNormalizer":
@@ -29,9 +33,9 @@ class MinMaxNormalizer:
 
     def denormalize(self, y):
         if isinstance(y, torch.Tensor):
-            return y * torch.as_tensor(self.span / 2, dtype=y.dtype, device=y.device) + \
+            return y * torch.as_tensor(self.out_scale, dtype=y.dtype, device=y.device) + \
                 torch.as_tensor(self.mid, dtype=y.dtype, device=y.device)
-        return np.asarray(y) * (self.span / 2) + self.mid
+        return np.asarray(y) * self.out_scale + self.mid
 
     def to_dict(self) -> dict:
         return {"low": self.low.tolist(), "high": self.high.tolist()}
