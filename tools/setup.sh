@@ -16,8 +16,10 @@ log() { printf '[setup] %s\n' "$*"; }
 fingerprint() {
   {
     cat tools/setup.sh requirements/requirements.txt requirements/constraints.txt
-    find src/sculpt_msgs -type f \( -name '*.msg' -o -name '*.srv' -o -name '*.action' \
-      -o -name CMakeLists.txt -o -name package.xml -o -name pyproject.toml \) -print0 | sort -z | xargs -0 cat
+    # (not src/sculpt_msgs/build: the build writes CMakeLists there, which would change the stamp)
+    find src/sculpt_msgs -path src/sculpt_msgs/build -prune -o -type f \( -name '*.msg' \
+      -o -name '*.srv' -o -name '*.action' -o -name CMakeLists.txt -o -name package.xml \
+      -o -name pyproject.toml \) -print0 | sort -z | xargs -0 cat
     for p in "${python_packages[@]}"; do cat "src/$p/setup.py" "src/$p/package.xml"; done
   } | sha256sum | cut -d' ' -f1
 }
