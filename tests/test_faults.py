@@ -45,7 +45,9 @@ def set_parameter(ros_client, node: str, name: str, value: str):
 
 
 def test_camera_unplugged_mid_episode_aborts_naming_it(launch, ros_client):
-    launch_graph(launch, SLOW_ARM, cloud_fusion=["-p", "missing_camera:=refuse"],
+    # 3 s (6 periods at 2 Hz): a live camera delayed by the loaded cores is not refused.
+    launch_graph(launch, SLOW_ARM, cloud_fusion=["-p", "missing_camera:=refuse",
+                                                 "-p", "camera_timeout:=3.0"],
                  sculpt_loop=LOOP)
     handle, feedback = start_sculpt(ros_client, "x", 6)
     ros_client.wait_for(lambda: feedback, 120, "first grasp")

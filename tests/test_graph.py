@@ -35,7 +35,10 @@ def test_recorded_episode_replays_through_the_graph(launch, ros_client):
                                          for i in range(1, 5)])
     recorded = [cloud_to_arrays(s["fused"], False).xyz for s in states]
     assert len(recorded) == 3
-    launch_graph(launch, ["-p", "mode:=replay", "-p", f"bag:={FIXTURE}"])
+    # A generous camera timeout: each state must be fused from all four recorded cameras, also
+    # when the loaded CI cores deliver the 2 Hz replay streams late.
+    launch_graph(launch, ["-p", "mode:=replay", "-p", f"bag:={FIXTURE}"],
+                 cloud_fusion=["-p", "camera_timeout:=5.0"])
     seen = collect_states(ros_client)
     result, feedback = sculpt(ros_client, "x", 2)
     assert result.success and result.grasps_executed == 2, result.message
