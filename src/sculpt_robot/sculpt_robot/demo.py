@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -19,52 +18,32 @@ import numpy as np
 
 from sculpt_msgs_py.grasp import format_grasp, grasp_to_vector
 from sculpt_msgs_py.paths import config_dir
-from sculpt_msgs_py.point_cloud2 import cloud_to_arrays
-from sculpt_msgs_py.runtime import (BackgroundNode, make_action_client, wait_future,
-                                    wait_until_ready)
+from sculpt_msgs_py.runtime import wait_future, wait_until_ready
 
-from .bringup import Bringup
+from .cell_client import SimCellClient
 from .render import render_strip
 
 
 def run_demo(goals, max_grasps: int, policy: str, out: Path, timeout: float = 900.0,
              overrides: dict | None = None, echo_logs: bool = False) -> dict:
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import PointCloud2
-    from sculpt_msgs.action import Sculpt
     from std_srvs.srv import Trigger
 
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.monotonic()
     log = open(out / "cell.log", "w")
-    cell = Bringup("bringup_sim.yaml", overrides, log_file=log, echo=echo_logs)
-    os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE",
-                          str(config_dir() / "fastdds_large_data.xml"))
-    cell.start()
-    ros = BackgroundNode("sculpt_demo")
-    node = ros.node
-    states: list[np.ndarray] = []
-    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    node.create_subscription(PointCloud2, "/sculpt/loop/state",
-                             lambda m: states.append(cloud_to_arrays(m, False).xyz), qos)
-    client = make_action_client(node, Sculpt, "/sculpt/sculpt")
-    reset = node.create_client(Trigger, "/sim/reset")
+    cell = SimCellClient("sculpt_demo", overrides, log, echo=echo_logs)
     results = {"goals": {}, "policy": policy}
     try:
         print("[demo] starting the simulated cell (fake_hardware, cloud_fusion, "
               "policy_server, gripper_driver, sculpt_loop) ...", flush=True)
-        deadline = time.monotonic() + 180
-        while not wait_until_ready(client, 1.0):
-            if cell.dead() or time.monotonic() > deadline:
-                raise RuntimeError(f"the cell did not come up (dead: {cell.dead()}); "
-                                   f"see {out / 'cell.log'}")
+        cell.start(180, out / "cell.log")
+        reset = cell.node.create_client(Trigger, "/sim/reset")
         for i, name in enumerate(goals):
             if i > 0:
                 wait_until_ready(reset, 30)
                 wait_future(reset.call_async(Trigger.Request()), 60, "/sim/reset")
                 time.sleep(1.0)
-            states.clear()
+            cell.states.clear()
             print(f"[demo] sculpting '{name}' with policy '{policy}' "
                   f"(max {max_grasps} grasps)", flush=True)
             t_goal = time.monotonic()
@@ -81,17 +60,12 @@ def run_demo(goals, max_grasps: int, policy: str, out: Path, timeout: float = 90
                       f"CD {fb.chamfer:.4f} m  {now - last[0]:5.1f} s", flush=True)
                 last[0] = now
 
-            goal = Sculpt.Goal(goal_name=name, max_grasps=max_grasps, policy=policy)
-            fut = client.send_goal_async(goal, feedback_callback=on_feedback)
-            handle = wait_future(fut, 60, 'sculpt goal')
-            if not handle.accepted:
-                raise RuntimeError("the sculpt loop rejected the goal")
-            res = wait_future(handle.get_result_async(), timeout, 'sculpt result').result
+            res = cell.sculpt(name, max_grasps, policy, on_feedback, timeout)
             seconds = time.monotonic() - t_goal
             goal_cloud = np.load(config_dir() / "goals" / f"{name}.npy")
             strip = out / f"{name}_strip.png"
             time.sleep(0.5)
-            frames = list(states)
+            frames = list(cell.states)
             if frames:
                 render_strip(frames + [goal_cloud], strip,
                              ["start"] + [f"grasp {k}" for k in range(1, len(frames))]
@@ -107,8 +81,7 @@ def run_demo(goals, max_grasps: int, policy: str, out: Path, timeout: float = 90
             if not res.success:
                 break
     finally:
-        ros.close()
-        codes = cell.stop()
+        codes = cell.close()
         log.close()
     results["total_seconds"] = time.monotonic() - t_start
     results["node_exit_codes"] = codes

@@ -72,9 +72,9 @@ class FakeHardware(Node):
         self.cell_raw["camera_model"].update(D415_DEPTH_MODES[resolution],
                                              max_range=float(max_range))
         self.cams = self.cell_raw["cameras"]
-        unknown = self.muted - {c["name"] for c in self.cams}
+        unknown = self._unknown_cameras(self.muted)
         if unknown:
-            raise ValueError(f"parameter muted_cameras names unknown cameras {sorted(unknown)}")
+            raise ValueError(f"parameter muted_cameras names {unknown}")
         self.pubs = [self.create_publisher(PointCloud2, c["topic"], qos_profile_sensor_data)
                      for c in self.cams]
         self._frames_lock = threading.Lock()
@@ -132,6 +132,11 @@ class FakeHardware(Node):
     def _parse_muted(value: str) -> set[str]:
         return {name.strip() for name in value.split(",") if name.strip()}
 
+    def _unknown_cameras(self, names: set[str]) -> str:
+        """'' when every name is a camera of the cell, else what is wrong."""
+        unknown = names - {c["name"] for c in self.cams}
+        return f"unknown cameras {sorted(unknown)}" if unknown else ""
+
     def _on_parameters(self, params):
         from rcl_interfaces.msg import SetParametersResult
         for param in params:
@@ -139,10 +144,9 @@ class FakeHardware(Node):
                 self.seed, self.resets = int(param.value), -1
             if param.name == "muted_cameras":
                 muted = self._parse_muted(str(param.value))
-                unknown = muted - {c["name"] for c in self.cams}
+                unknown = self._unknown_cameras(muted)
                 if unknown:
-                    return SetParametersResult(successful=False,
-                                               reason=f"unknown cameras {sorted(unknown)}")
+                    return SetParametersResult(successful=False, reason=unknown)
                 self.muted = muted
                 self.get_logger().warning(f"muted cameras: {sorted(muted) or 'none'}")
         return SetParametersResult(successful=True)

@@ -2,10 +2,11 @@
 
 One goal at a time (others are rejected, with the reason logged); feedback per phase; cancel is
 a safe abort (fingers open, retreat); e-stop (/sculpt/estop, std_srvs/Trigger) stops motion at
-once, then (``estop_release``, default on) opens the fingers and lifts straight up off the clay,
-and refuses goals until /sculpt/reset_estop. Each grasp is planned from the hand's measured
-pose, so a driver restarted after dying mid-squeeze first opens and lifts straight up. Grasps outside the workspace limits of the
-cell config are aborted with the limit they break, whoever sends them. The plan comes from
+once, then (``estop_release``, default on) opens the fingers and lifts straight up off the
+clay, and refuses goals until /sculpt/reset_estop. Each grasp is planned from the hand's
+measured pose, so a driver restarted after dying mid-squeeze first opens and lifts straight
+up. Grasps outside the workspace limits of the cell config are aborted with the limit they
+break, whoever sends them. The plan comes from
 sculpt_robot.motion; the backend (sim: fake_hardware, franky: a Franka) executes its steps.
 """
 from __future__ import annotations
@@ -110,7 +111,7 @@ class GripperDriver(Node):
         try:
             grasp = grasp_to_vector(goal_handle.request.grasp)
             try:
-                self.pose = tuple(self.backend.command("state")[0]) or self.pose
+                self._refresh_pose()
                 plan = plan_grasp(grasp, self.limits, goal_handle.request.speed_scale,
                                   start_pose=self.pose[:4])
             except (BackendError, GraspRejected) as exc:
@@ -154,9 +155,13 @@ class GripperDriver(Node):
         except BackendError as exc:
             self.get_logger().error(f"safe abort failed: {exc}")
 
+    def _refresh_pose(self):
+        """The hand's measured pose (the backend's state), kept when it reports none."""
+        self.pose = tuple(self.backend.command("state")[0]) or self.pose
+
     def _release_after_estop(self):
         try:
-            self.pose = tuple(self.backend.command("state")[0]) or self.pose
+            self._refresh_pose()
             self._run(release_plan(self.pose[:4], self.limits), stoppable=False)
         except BackendError as exc:
             self.get_logger().error(f"release after e-stop failed: {exc}")

@@ -4,19 +4,15 @@ episode is a Sculpt goal after a seeded /sim/reset. Records have the keys of the
 episodes (evaluate.run_episode), so both kinds go into one results.json and one table."""
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 
 from sculpt_msgs_py.grasp import grasp_to_vector
-from sculpt_msgs_py.paths import config_dir
-from sculpt_msgs_py.point_cloud2 import cloud_to_arrays
-from sculpt_msgs_py.runtime import (BackgroundNode, make_action_client, wait_future,
-                                    wait_until_ready)
+from sculpt_msgs_py.runtime import wait_future, wait_until_ready
 
-from .bringup import Bringup
+from .cell_client import SimCellClient
 
 
 class RosEpisodes:
@@ -27,37 +23,22 @@ class RosEpisodes:
 
     def __enter__(self):
         from rcl_interfaces.srv import SetParameters
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-        from sensor_msgs.msg import PointCloud2
-        from sculpt_msgs.action import Sculpt
         from std_srvs.srv import Trigger
 
         entries = [f"{name}={spec}" for name, spec in self.policies.items()]
         overrides = {"policy_server": ["-p", f"policies:={entries!r}",
                                        "-p", f"default_policy:={next(iter(self.policies))}"]}
-        os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE",
-                              str(config_dir() / "fastdds_large_data.xml"))
         self._log = open(self.log_path, "w")
-        self.cell = Bringup("bringup_sim.yaml", overrides, log_file=self._log, echo=False)
-        self.cell.start()
-        self.ros = BackgroundNode("sculpt_eval")
-        node = self.ros.node
-        self.states: list[np.ndarray] = []
-        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        node.create_subscription(PointCloud2, "/sculpt/loop/state",
-                                 lambda m: self.states.append(cloud_to_arrays(m, False).xyz),
-                                 qos)
-        self.Sculpt, self.SetParameters, self.Trigger = Sculpt, SetParameters, Trigger
-        self.sculpt_client = make_action_client(node, Sculpt, "/sculpt/sculpt")
-        self.reset_client = node.create_client(Trigger, "/sim/reset")
-        self.param_client = node.create_client(SetParameters, "/fake_hardware/set_parameters")
-        deadline = time.monotonic() + self.start_timeout
-        while not wait_until_ready(self.sculpt_client, 1.0):
-            if self.cell.dead() or time.monotonic() > deadline:
-                self.__exit__(None, None, None)
-                raise RuntimeError(f"the cell did not come up (dead: {self.cell.dead()}); "
-                                   f"see {self.log_path}")
+        self.cell = SimCellClient("sculpt_eval", overrides, self._log)
+        try:
+            self.cell.start(self.start_timeout, self.log_path)
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+        self.SetParameters, self.Trigger = SetParameters, Trigger
+        self.reset_client = self.cell.node.create_client(Trigger, "/sim/reset")
+        self.param_client = self.cell.node.create_client(SetParameters,
+                                                         "/fake_hardware/set_parameters")
         for client in (self.reset_client, self.param_client):
             wait_until_ready(client, 60)
         return self
@@ -74,33 +55,28 @@ class RosEpisodes:
     def run(self, policy: str, goal_name: str, seed: int, max_grasps: int,
             timeout: float = 1800) -> dict:
         self._reset(seed)
-        self.states.clear()
+        states = self.cell.states
+        states.clear()
         grasps, times = [], []
 
         def on_feedback(msg):
             grasps.append(grasp_to_vector(msg.feedback.grasp).tolist())
             times.append(msg.feedback.inference_time)
 
-        goal = self.Sculpt.Goal(goal_name=goal_name, max_grasps=max_grasps, policy=policy)
-        handle = wait_future(self.sculpt_client.send_goal_async(
-            goal, feedback_callback=on_feedback), 60, "sculpt goal")
-        if not handle.accepted:
-            raise RuntimeError("the sculpt loop rejected the goal")
-        res = wait_future(handle.get_result_async(), timeout, "sculpt result").result
-        if not res.success and not self.states:
+        res = self.cell.sculpt(goal_name, max_grasps, policy, on_feedback, timeout)
+        if not res.success and not states:
             raise RuntimeError(f"episode failed before any state: {res.message}")
         deadline = time.monotonic() + 10        # the last state and feedback are in flight
-        while (len(self.states) < res.grasps_executed + 1 or len(grasps) <
+        while (len(states) < res.grasps_executed + 1 or len(grasps) <
                res.grasps_executed) and time.monotonic() < deadline:
             time.sleep(0.05)
         return {"seed": seed, "grasps": grasps, "n_grasps": int(res.grasps_executed),
                 "stop_reason": res.message if res.success else f"aborted: {res.message}",
                 "failed": not res.success, "via": "ros",
                 "inference_time": float(np.mean(times)) if times else 0.0,
-                "final_state": np.round(self.states[-1], 5).tolist(),
+                "final_state": np.round(states[-1], 5).tolist(),
                 "chamfer": res.chamfer, "emd": res.emd, "hausdorff": res.hausdorff}
 
     def __exit__(self, *exc):
-        self.ros.close()
-        self.cell.stop()
+        self.cell.close()
         self._log.close()

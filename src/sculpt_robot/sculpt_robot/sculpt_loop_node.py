@@ -5,8 +5,9 @@ with not_before = end of the last grasp -> PredictGrasps with the previous execu
 ExecuteGrasp for the chunk (or only its first grasp: ``replan_each_grasp``) -> until the policy
 says done, max_grasps, or ``cd_threshold``. Feedback after every grasp with the Chamfer
 distance to the goal; the result carries the final CD, EMD and Hausdorff. Cancel cancels the
-grasp in progress too (the driver opens the fingers and retreats) and ends the episode. With ``record_dir`` set, each episode is written as a rosbag2 directory
-(camera clouds, fused clouds, grasps, goal). Every captured state is also published, latched,
+grasp in progress too (the driver opens the fingers and retreats) and ends the episode. With
+``record_dir`` set, each episode is written as a rosbag2 directory (camera clouds, fused
+clouds, grasps, goal). Every captured state is also published, latched,
 on /sculpt/loop/state.
 
 Every wait has a timeout (parameters); a grasp whose driver sends neither feedback nor result
