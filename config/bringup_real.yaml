@@ -8,5 +8,5 @@ nodes:
   - {name: cloud_fusion, package: sculpt_perception, executable: cloud_fusion, params: cloud_fusion.yaml}
   - {name: policy_server, package: sculpt_policy, executable: policy_server, params: policy_server.yaml}
   - {name: gripper_driver, package: sculpt_robot, executable: gripper_driver, params: gripper_driver.yaml,
-     args: ["-p", "backend:=franky", "-p", "robot_ip:=172.16.0.2"]}
+     args: ["-p", "backend:=franky", "-p", "robot_ip:=172.16.0.2", "-p", "realtime_config:=enforce"]}
   - {name: sculpt_loop, package: sculpt_robot, executable: sculpt_loop, params: sculpt_loop.yaml}

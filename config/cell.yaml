@@ -22,7 +22,7 @@ gripper:                      # Franka Panda hand with 3D-printed flat fingertip
 workspace:                    # the driver rejects (never clamps) grasps outside these
   x: [0.52, 0.68]
   y: [-0.08, 0.08]
-  z: [0.115, 0.20]             # pad bottom (z - pad_height/2) at or above the stage top
+  z: [0.116, 0.20]             # fingertip midpoint; the pad bottom (z - pad_height/2) stays floor_margin above the stage top
   width: [0.004, 0.08]
   yaw: [-1.5707963267948966, 1.5707963267948966]
   clearance: 0.08             # approach height above the grasp z
@@ -30,6 +30,7 @@ workspace:                    # the driver rejects (never clamps) grasps outside
   max_gripper_speed: 0.05     # m/s, fingers
   hold_time: 1.0              # s, squeeze hold (the reference code sleeps 3 s)
   force: 60.0                 # N, grasp force limit for real grippers
+  floor_margin: 0.001         # m, the pad bottom never closer to the stage top than this
 observation_pose: [0.60, 0.0, 0.425]   # xyz of the fingertip midpoint while the cameras look
 
 camera_model:                 # Intel RealSense D415 depth at 640x480

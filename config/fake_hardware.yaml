@@ -1,7 +1,8 @@
 # ros2 run sculpt_robot fake_hardware --ros-args --params-file config/fake_hardware.yaml
 fake_hardware:
   ros__parameters:
-    mode: sim                   # sim (simulated clay) | replay (a recorded rosbag2 episode)
+    mode: sim                   # sim (simulated clay and arm) | follow (clay only, squeezes from squeeze_topic) | replay (a rosbag2 episode)
+    squeeze_topic: /sculpt/squeezed   # follow mode: squeezes another driver executed
     cell_config: cell.yaml
     backend: voxel              # clay simulator: voxel | mpm (needs taichi)
     seed: 0                     # block variation; set live, the next /sim/reset uses exactly it

@@ -5,7 +5,9 @@ policy_server:
     default_policy: compact
     min_points: 64
     max_points: 200000
-    base_frame: panda_link0      # "" accepts any frame (state and goal must still agree)
+    cell_config: cell.yaml       # workspace limits (answers never leave them) and base frame
+    base_frame: ""               # "" = the cell's base frame; "*" accepts any (state and goal must agree)
+    max_coordinate: 10.0         # m: a cloud point farther from the base origin is refused
     device: cpu                  # cpu | cuda
     torch_threads: 1             # share the CPU with the other nodes
     warmup: true

@@ -4,6 +4,7 @@ sculpt_loop:
     cell_config: cell.yaml
     max_grasps: 15               # default when the goal's max_grasps is 0
     replan_each_grasp: false     # false: execute the whole predicted chunk (as the reference)
+    seed: 0                      # 0: random sampling; N: prediction k of an episode uses seed N*1000+k
     cd_threshold: 0.0            # m: stop when the Chamfer distance is below (0 = off)
     capture_timeout: 10.0
     predict_timeout: 60.0

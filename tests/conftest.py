@@ -12,6 +12,16 @@ sys.path.insert(0, str(Path(__file__).parent))
 from ros_harness import NodeProcess, RosClient, next_domain_id, ros_environment  # noqa: E402
 
 
+@pytest.fixture(scope="session", autouse=True)
+def clean_dds_shared_memory():
+    """Fast DDS shared-memory segments that killed processes left behind (this machine keeps
+    /dev/shm between runs) make new participants spin on them: free the zombies first."""
+    import subprocess
+    fastdds = Path(sys.executable).parent / "fastdds"
+    if fastdds.exists():
+        subprocess.run([str(fastdds), "shm", "clean"], capture_output=True, timeout=60)
+
+
 @pytest.fixture
 def ros_domain(tmp_path):
     """(domain_id, env) for this test's processes; ROS logs go under tmp_path."""

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 from sensor_msgs.msg import PointCloud2, PointField
 
-from sculpt_msgs_py.grasp import grasp_to_vector, vector_to_grasp, wrap_yaw
+from sculpt_msgs_py.conventions import wrap_yaw
+from sculpt_msgs_py.grasp import grasp_to_vector, vector_to_grasp
 from sculpt_msgs_py.point_cloud2 import (arrays_to_cloud, cloud_to_arrays, ns_to_stamp,
                                          stamp_to_ns)
 
@@ -93,6 +94,18 @@ def test_bad_clouds_raise_value_error_saying_why(breakage, reason):
     msg = arrays_to_cloud(xyz, "cam", 0)
     breakage(msg)
     with pytest.raises(ValueError, match=reason):
+        cloud_to_arrays(msg)
+
+
+@pytest.mark.parametrize("offset", [12, 20])
+def test_a_field_declared_twice_is_refused_naming_it(offset):
+    """Once inside point_step (a reader would take either declaration) and once outside it
+    (numpy failed with its own error): both are refused, naming the field."""
+    xyz, rgb = _cloud(n=10, rgb=True)
+    msg = arrays_to_cloud(xyz, "cam", 0, rgb=rgb)
+    msg.fields = list(msg.fields) + [PointField(name="x", offset=offset,
+                                                datatype=PointField.FLOAT32, count=1)]
+    with pytest.raises(ValueError, match="field 'x' more than once"):
         cloud_to_arrays(msg)
 
 

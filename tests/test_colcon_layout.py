@@ -7,7 +7,8 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-PYTHON_PACKAGES = ["sculpt_msgs_py", "sculpt_perception", "sculpt_policy", "sculpt_robot"]
+PYTHON_PACKAGES = ["sculpt_msgs_py", "sculpt_perception", "sculpt_policy", "sculpt_robot",
+                   "sculpt_sim", "sculpt_eval"]
 
 
 def console_scripts(package: str) -> list[str]:

@@ -8,17 +8,18 @@ import torch
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial.distance import cdist
 
+from sculpt_eval.evaluate import main as evaluate_main
+from sculpt_msgs_py.goals import load_goal
 from sculpt_policy.checkpoint import save_checkpoint
-from sculpt_policy.dataset import write_demo
+from sculpt_policy.checkpoint_predictor import CheckpointPredictor
+from sculpt_policy.demo_files import write_demo
 from sculpt_policy.heuristic import HeuristicPolicy, sector_excess
-from sculpt_policy.inference import DiffusionPredictor
 from sculpt_policy.metrics import chamfer, emd, hausdorff, hausdorff_max
+from sculpt_policy.models import build_policy
 from sculpt_policy.normalizer import MinMaxNormalizer
-from sculpt_policy.policy import PolicyConfig, build_policy
+from sculpt_policy.policy_config import PolicyConfig
 from sculpt_policy.vinn import VINNPolicy
-from sculpt_robot.demos import load_goal
-from sculpt_robot.evaluate import main as evaluate_main
-from sculpt_robot.sim_cell import SimCell
+from sculpt_sim.simulated_cell import SimulatedCell
 
 from test_policy import TINY, toy_demos
 
@@ -80,7 +81,7 @@ def valid(grasps):
 
 def test_each_baseline_returns_valid_grasps_for_a_real_state(tiny_setup, tmp_path):
     root, ckpt = tiny_setup
-    sim = SimCell(seed=0)
+    sim = SimulatedCell(seed=0)
     state, goal = sim.observe(mode="truth"), load_goal("x")
     vinn = VINNPolicy(ckpt, root / "data", k=3)
     assert len(vinn.keys) == 2 * 4 * (360 // 15)
@@ -93,7 +94,7 @@ def test_each_baseline_returns_valid_grasps_for_a_real_state(tiny_setup, tmp_pat
     loss.backward()
     assert torch.isfinite(loss) and act.head.weight.grad is not None
     save_checkpoint(tmp_path / "act", act.eval())
-    pa = DiffusionPredictor(tmp_path / "act").predict(state, goal)
+    pa = CheckpointPredictor(tmp_path / "act").predict(state, goal)
     assert pa.chunk.shape == (4, 6) and valid(pa.grasps)
     assert valid(HeuristicPolicy().predict(state, goal).grasps)
 

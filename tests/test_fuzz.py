@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from action_msgs.msg import GoalStatus
 from hypothesis import HealthCheck, given, settings, strategies as st
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import PointCloud2, PointField
 from sculpt_msgs.action import ExecuteGrasp, Sculpt
 from sculpt_msgs.msg import Grasp
@@ -22,8 +22,9 @@ from ros_harness import node_command
 from sculpt_msgs_py.grasp import grasp_to_vector, vector_to_grasp
 from sculpt_msgs_py.point_cloud2 import (arrays_to_cloud, checked_xyz, cloud_to_arrays,
                                          ns_to_stamp)
-from sculpt_robot.cell import load_cell
-from sculpt_robot.motion import GraspRejected, Limits, plan_grasp
+from sculpt_msgs_py.cell_config import load_cell
+from sculpt_policy.synthetic import synthetic_clouds
+from sculpt_robot.motion import GraspRejected, plan_grasp
 
 pytestmark = pytest.mark.fault
 NODE_EXAMPLES = settings(max_examples=30, deadline=None,
@@ -105,12 +106,12 @@ def test_five_million_point_cloud_decodes_and_is_refused_by_size_limits():
 
 
 # --- policy_server ----------------------------------------------------------------------
-def good_request(policy="", n=2048, seed=1):
-    rng = np.random.default_rng(seed)
-    cloud = rng.normal(0, 0.02, (n, 3))
+def good_request(policy="", seed=1):
+    """A clay block on the stage and a longer, narrower goal (grasps inside the workspace)."""
+    state, goal = synthetic_clouds(seed)
     req = PredictGrasps.Request(policy=policy, seed=seed)
-    req.state = arrays_to_cloud(cloud + [0.6, 0.0, 0.12], "panda_link0", 1)
-    req.goal = arrays_to_cloud(cloud * [2.5, 0.4, 1.0] + [0.6, 0.0, 0.12], "panda_link0", 1)
+    req.state = arrays_to_cloud(state, "panda_link0", 1)
+    req.goal = arrays_to_cloud(goal, "panda_link0", 1)
     return req
 
 
@@ -198,7 +199,8 @@ def test_gripper_driver_fuzzed_goals_refused_with_the_limit_then_executes(launch
                         ros_args=["-p", "time_scale:=0.0", "-p", "camera_rate:=0.5"]))
     launch(node_command("gripper_driver", params=CONFIG / "gripper_driver.yaml"))
     client = ros_client.action(ExecuteGrasp, "/sculpt/execute_grasp", timeout=60)
-    limits = Limits.from_cell(load_cell("cell.yaml").raw)
+    cell = load_cell("cell.yaml")
+    limits = cell.workspace
     anything = st.floats(allow_nan=True, allow_infinity=True, width=32)
     near = [st.floats(lo - 0.02, hi + 0.02) for lo, hi in
             (limits.x, limits.y, limits.z, limits.yaw, limits.width)]
@@ -215,7 +217,7 @@ def test_gripper_driver_fuzzed_goals_refused_with_the_limit_then_executes(launch
         goal = ExecuteGrasp.Goal(grasp=raw_grasp(grasp), speed_scale=float(speed))
         handle, res = ros_client.run_action(client, goal, timeout=60)
         try:
-            plan_grasp(grasp_to_vector(goal.grasp), limits, goal.speed_scale)
+            plan_grasp(grasp_to_vector(goal.grasp), cell, goal.speed_scale)
             valid = True
         except GraspRejected:
             valid = False
@@ -242,14 +244,20 @@ def test_cloud_fusion_fuzzed_camera_clouds_and_captures_then_fuses(launch, ros_c
     capture = ros_client.service(CaptureCloud, "/sculpt/capture", timeout=60)
     pub = ros_client.node.create_publisher(PointCloud2, "/cam4/camera/depth/color/points",
                                            qos_profile_sensor_data)
+    # The 80 MB cloud goes out reliably (a reliable writer matches the best-effort reader): with
+    # four 10 Hz camera streams filling the shared-memory segments, best-effort lost it for
+    # tens of seconds on loaded cores.
+    reliable = ros_client.node.create_publisher(
+        PointCloud2, "/cam4/camera/depth/color/points",
+        QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
     time.sleep(1.0)
-    # Five million points (80 MB, best-effort QoS: sent until seen), dropped by the size limit.
+    # Five million points (80 MB: sent until seen), dropped by the size limit.
     huge = arrays_to_cloud(np.random.default_rng(0).random((5_000_000, 3)),
                            "cam4_depth_optical_frame", 1)
-    deadline = time.monotonic() + 20
+    deadline = time.monotonic() + 60
     while "max_input_points" not in node.output() and time.monotonic() < deadline:
-        pub.publish(huge)
-        time.sleep(1.0)
+        reliable.publish(huge)
+        time.sleep(2.0)
     assert "5000000 points declared, more than max_input_points" in node.output()
 
     @NODE_EXAMPLES

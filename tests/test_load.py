@@ -4,8 +4,8 @@ import pytest
 
 from cell_graph import CONFIG
 from ros_harness import node_command
-from sculpt_policy.load import run_load
-from sculpt_robot.soak import soak
+from sculpt_eval.soak import soak
+from sculpt_policy.load_test import run_load
 
 pytestmark = pytest.mark.fault
 

@@ -8,7 +8,7 @@ import pytest
 from rosbags.rosbag2 import Reader
 
 from sculpt_msgs_py.point_cloud2 import cloud_to_arrays
-from sculpt_policy.inference import Prediction
+from sculpt_policy.prediction import Prediction
 from sculpt_robot.bag import (FUSED_TOPIC, GRASP_TOPIC, is_finished, read_episode,
                               repair_episode, scan_unfinished)
 from sculpt_robot.loop import LoopAborted, LoopSettings, sculpt

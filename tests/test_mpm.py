@@ -4,8 +4,8 @@ import pytest
 
 pytest.importorskip("taichi")
 
-from sculpt_robot.cell import load_cell  # noqa: E402
-from sculpt_robot.sim import make_clay  # noqa: E402
+from sculpt_msgs_py.cell_config import load_cell  # noqa: E402
+from sculpt_sim.clay import make_clay  # noqa: E402
 
 
 def test_mpm_squeeze_keeps_volume_and_narrows_the_clay():

@@ -1,24 +1,25 @@
 """Fusion pipeline on synthetic scenes with known clay, the synchroniser and calibration."""
+import copy
+
 import numpy as np
 import pytest
-import yaml
 
-from sculpt_msgs_py.paths import config_path
+from sculpt_msgs_py.cell_config import (CellConfig, load_cell, load_cell_dict, load_extrinsics,
+                                        save_extrinsics)
+from sculpt_msgs_py.point_cloud2 import decode_points
+from sculpt_msgs_py.transforms import make_transform
 from sculpt_perception.bench import render_messages
-from sculpt_perception.calibration import load_extrinsics, refine, save_extrinsics
+from sculpt_perception.calibration import refine
 from sculpt_perception.colour import ColourRule, rgb_to_hsv, rgb_to_lab
 from sculpt_perception.fusion import (FusionConfig, FusionError, crop_camera, fuse,
                                       grid_density_inliers, knn_inliers)
 from sculpt_perception.sync import CloudSynchronizer
-from sculpt_perception.transforms import make_transform
 from sculpt_perception.virtual_camera import Box, cameras_from_cell, stage_box
-from sculpt_msgs_py.point_cloud2 import decode_points
 
 
 @pytest.fixture(scope="module")
 def cell():
-    with open(config_path("cell.yaml")) as f:
-        return yaml.safe_load(f)
+    return load_cell()
 
 
 @pytest.fixture(scope="module")
@@ -28,10 +29,10 @@ def scene(cell):
 
 
 def _fuse(cell, scene, cams=None, **fusion_overrides):
-    raw = yaml.safe_load(yaml.safe_dump(cell))
+    raw = copy.deepcopy(load_cell_dict())
     for key, value in fusion_overrides.items():
         raw["fusion"][key] = {**raw["fusion"].get(key, {}), **value}
-    cfg = FusionConfig.from_dict(raw)
+    cfg = FusionConfig.from_cell(CellConfig.from_dict(raw))
     parts = [crop_camera(xyz, rgb, cam, cfg.crop, i)
              for i, ((xyz, rgb), cam) in enumerate(zip(scene, cfg.cameras))
              if cams is None or cam.name in cams]
@@ -42,8 +43,8 @@ def test_fused_cloud_is_exactly_n_clay_points_with_a_base(cell, scene):
     fused, cfg = _fuse(cell, scene)
     assert fused.xyz.shape == (2048, 3) and fused.xyz.dtype == np.float32
     assert len(np.unique(fused.xyz, axis=0)) == 2048          # FPS: no duplicates
-    centre = np.array([*cell["stage"]["centre"], cell["stage"]["top_z"]])
-    half = np.array(cell["clay"]["size"]) / 2
+    centre = np.array([*cell.stage.centre, cell.stage.top_z])
+    half = np.array(cell.clay.size) / 2
     rel = fused.xyz - centre
     # Everything within the block (+ depth noise), nothing from floor, stage sides or fingers.
     tol = 0.004
@@ -52,7 +53,7 @@ def test_fused_cloud_is_exactly_n_clay_points_with_a_base(cell, scene):
     # The synthesised base lies at stage height, under the clay only, and covers it.
     base = fused.xyz[~fused.visible]
     assert len(base) > 100
-    np.testing.assert_allclose(base[:, 2], cell["stage"]["top_z"], atol=1e-6)
+    np.testing.assert_allclose(base[:, 2], cell.stage.top_z, atol=1e-6)
     assert (np.abs(base[:, :2] - centre[:2]) <= half[:2] + 0.006).all()
     assert np.abs(base[:, :2] - centre[:2]).max(axis=0).min() > half[0] - 0.008
     # The top of the block is seen.
@@ -87,7 +88,7 @@ def test_missing_camera_still_fuses_from_the_others(cell, scene):
 
 
 def test_cloud_without_colour_is_rejected(cell):
-    cfg = FusionConfig.from_dict(cell)
+    cfg = FusionConfig.from_cell(cell)
     with pytest.raises(FusionError, match="no rgb"):
         crop_camera(np.zeros((4, 3), np.float32), None, cfg.cameras[0], cfg.crop)
 
@@ -144,7 +145,7 @@ def test_synchroniser_groups_within_slop_and_handles_dead_cameras():
 
 
 def test_icp_refines_a_perturbed_camera(cell, tmp_path):
-    cfg = FusionConfig.from_dict(cell)
+    cfg = FusionConfig.from_cell(cell)
     # A scene with faces in many directions (boxes at several yaws), so ICP is well posed.
     cams = cameras_from_cell(cell)
     colour = np.array([200, 50, 50], np.float32)

@@ -7,15 +7,18 @@ import pytest
 import torch
 
 from sculpt_policy.checkpoint import load_checkpoint, save_checkpoint
-from sculpt_policy.data import DemoDataset, chunk_with_stop, rotate_about, rotate_actions
-from sculpt_policy.dataset import Demo, read_demos, write_demo
+from sculpt_policy.checkpoint_predictor import CheckpointPredictor
+from sculpt_policy.demo_files import Demo, read_demos, write_demo
 from sculpt_policy.diffusion import NoiseSchedule, squared_cosine_betas
-from sculpt_policy.inference import DiffusionPredictor, split_chunk
 from sculpt_policy.normalizer import MinMaxNormalizer
 from sculpt_policy.pointbert import (EncoderConfig, PointBERT, farthest_point_sample,
                                      load_pointbert_checkpoint)
-from sculpt_policy.policy import PolicyConfig, SculptDiffPolicy
+from sculpt_policy.policy import SculptDiffPolicy
+from sculpt_policy.policy_config import PolicyConfig
+from sculpt_policy.prediction import split_chunk
 from sculpt_policy.train import train
+from sculpt_policy.training_samples import (DemoDataset, chunk_with_stop, rotate_about,
+                                            rotate_actions)
 from sculpt_policy.unet import ConditionalUnet1D
 
 TINY = {"name": "tiny", "num_points": 128, "horizon": 4,
@@ -144,7 +147,7 @@ def test_tiny_model_overfits_a_few_demos(tmp_path):
     finally:
         tr.DemoDataset = orig
     assert summary["loss"] < 0.05, summary
-    pred = DiffusionPredictor(tmp_path / "ckpt")
+    pred = CheckpointPredictor(tmp_path / "ckpt")
     errors = []
     for d in demos:
         for j in range(len(d.actions)):

@@ -7,11 +7,13 @@ from sculpt_msgs.srv import PredictGrasps
 from visualization_msgs.msg import MarkerArray
 
 from ros_harness import REPO, node_command
+from sculpt_msgs_py.cell_config import load_cell
 from sculpt_msgs_py.grasp import grasp_to_vector, vector_to_grasp
-from sculpt_msgs_py.point_cloud2 import arrays_to_cloud
+from sculpt_msgs_py.point_cloud2 import arrays_to_cloud, cloud_to_arrays
 from sculpt_policy.checkpoint import save_checkpoint
 from sculpt_policy.normalizer import MinMaxNormalizer
-from sculpt_policy.policy import PolicyConfig, SculptDiffPolicy
+from sculpt_policy.policy import SculptDiffPolicy
+from sculpt_policy.policy_config import PolicyConfig
 
 from test_policy import TINY
 
@@ -24,6 +26,10 @@ def tiny_checkpoint(tmp_path):
                             [0.68, 0.08, 0.2, 1.57, 0.08, 1])
     return save_checkpoint(tmp_path / "tiny", SculptDiffPolicy(PolicyConfig.from_dict(TINY),
                                                                norm))
+
+
+def arrays_to_cloud_points(msg):
+    return cloud_to_arrays(msg, with_rgb=False).xyz
 
 
 def request(n=2048, frame="panda_link0", goal_frame=None, policy="", seed=3):
@@ -72,7 +78,16 @@ def test_server_answers_rejects_bad_requests_and_keeps_serving(launch, ros_clien
     bad_prev.has_previous = True
     bad_prev.previous = vector_to_grasp([0.6, 0, 0.13, 0, 0.03])
     bad_prev.previous.x = float("nan")
+    far = request()
+    far_points = np.array(arrays_to_cloud_points(far.state))
+    far_points[:10] = 1e20          # finite, absurd: the model would produce garbage
+    far.state = arrays_to_cloud(far_points, "panda_link0", 1)
+    dup = request()
+    dup.state.fields = list(dup.state.fields) + [PointField(name="z", offset=0,
+                                                            datatype=PointField.FLOAT32, count=1)]
     cases = [(request(n=10), "fewer than min_points"),
+             (far, "max_coordinate"),
+             (dup, "field 'z' more than once"),
              (request(goal_frame="camera_link"), "share one frame"),
              (request(frame="world"), "must be in 'panda_link0'"),
              (request(policy="act"), "unknown policy 'act'"),
@@ -88,3 +103,32 @@ def test_server_answers_rejects_bad_requests_and_keeps_serving(launch, ros_clien
     assert server.alive()
     ros_client.wait_for(lambda: markers, 5, "planned grasp markers")
     assert markers[-1].markers[0].action == 3      # DELETEALL, then one cube per grasp
+
+
+def test_whatever_the_model_produces_the_answer_is_inside_the_limits(launch, ros_client,
+                                                                     tiny_checkpoint):
+    """A state of huge finite coordinates reaching the model (the input check opened up): the
+    server answers (success=false naming the problem, or grasps inside the workspace) and
+    keeps serving; it used to exit on the next request."""
+    server = launch(node_command(
+        "policy_server", params=REPO / "config" / "policy_server.yaml",
+        ros_args=["-p", f"policies:=['tiny={tiny_checkpoint}']", "-p", "default_policy:=tiny",
+                  "-p", "max_coordinate:=1.0e30", "-p", "warmup:=false"]))
+    client = ros_client.service(PredictGrasps, "/sculpt/predict_grasps", timeout=120)
+    assert ros_client.call(client, request()).success
+    for scale in (1e20, 1e30):
+        far = request(seed=5)
+        points = arrays_to_cloud_points(far.state).astype(np.float64)
+        points[:50] *= scale
+        far.state = arrays_to_cloud(points, "panda_link0", 1)
+        resp = ros_client.call(client, far)
+        if resp.success:
+            for g in resp.grasps:
+                v = grasp_to_vector(g)
+                load_cell().workspace.check_grasp(v)       # finite and inside every limit
+        else:
+            assert "refuses" in resp.message or "failed" in resp.message, resp.message
+        good = ros_client.call(client, request())
+        assert good.success, good.message
+        assert good.policy_points == TINY["num_points"]
+    assert server.alive()

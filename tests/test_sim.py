@@ -4,15 +4,14 @@ import math
 import numpy as np
 import pytest
 
+from sculpt_msgs_py.cell_config import load_cell
+from sculpt_msgs_py.goals import load_goal
 from sculpt_policy.metrics import chamfer
-from sculpt_robot.backends import franky_plan
-from sculpt_robot.cell import load_cell
-from sculpt_robot.demos import load_goal
-from sculpt_robot.expert import SHAPES, demonstration
-from sculpt_robot.motion import (PHASES, GraspRejected, Limits, abort_plan, plan_grasp,
-                                 release_plan, safe_height)
-from sculpt_robot.sim import make_clay
-from sculpt_robot.sim_cell import SimCell
+from sculpt_robot.motion import (PHASES, GraspRejected, abort_plan, plan_grasp, release_plan,
+                                 safe_height)
+from sculpt_sim.clay import make_clay
+from sculpt_sim.expert import SHAPES, demonstration
+from sculpt_sim.simulated_cell import SimulatedCell
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +64,7 @@ def test_squeeze_narrows_between_the_fingers_and_raises_the_clay(cell):
 
 
 def test_cameras_and_perception_recover_the_simulated_clay(cell):
-    sim = SimCell(cell, seed=1)
+    sim = SimulatedCell(cell, seed=1)
     for g in random_grasps(np.random.default_rng(1), 3, cell):
         sim.grasp(g)
     seen = sim.observe(mode="cameras")
@@ -77,7 +76,7 @@ def test_cameras_and_perception_recover_the_simulated_clay(cell):
 
 
 def test_expert_reaches_its_goals(cell):
-    sim = SimCell(cell, seed=2)
+    sim = SimulatedCell(cell, seed=2)
     rng = np.random.default_rng(5)
     for shape in SHAPES:
         sim.reset(2)
@@ -90,18 +89,17 @@ def test_expert_reaches_its_goals(cell):
 
 
 def test_demonstrations_vary_but_stay_valid(cell):
-    limits = Limits.from_cell(cell.raw)
     a = demonstration("cone", cell.stage.centre, cell.stage.top_z, np.random.default_rng(1))
     b = demonstration("cone", cell.stage.centre, cell.stage.top_z, np.random.default_rng(2))
     assert not np.allclose(a, b)
     for g in np.concatenate([a, b]):
-        plan_grasp(g, limits)        # inside the workspace
+        plan_grasp(g, cell)        # inside the workspace
 
 
 def test_grasp_plan_phases_poses_and_limits(cell):
-    limits = Limits.from_cell(cell.raw)
+    limits = cell.workspace
     g = [0.6, 0.01, 0.13, 0.4, 0.03]
-    plan = plan_grasp(g, limits, speed_scale=0.5)
+    plan = plan_grasp(g, cell, speed_scale=0.5)
     phases = [s.phase for s in plan]
     assert [p for i, p in enumerate(phases) if i == 0 or phases[i - 1] != p] == list(PHASES)
     above = plan[1].pose
@@ -109,42 +107,30 @@ def test_grasp_plan_phases_poses_and_limits(cell):
     assert above[3] == pytest.approx(0.4)
     assert plan[2].pose[2] == 0.13 and plan[3].command == "grasp" and plan[3].width == 0.03
     assert plan[3].force == limits.force and plan[4].duration == limits.hold_time
-    assert plan[5].width == limits.max_opening
-    assert plan[-1].pose[:3] == tuple(limits.observation_pose)
+    assert plan[5].width == cell.gripper.max_opening
+    assert plan[-1].pose[:3] == tuple(cell.observation_pose)
     assert plan[1].speed == pytest.approx(limits.max_speed * 0.5)
     for bad, name in [([0.9, 0, 0.13, 0, 0.03], "x="), ([0.6, 0, 0.05, 0, 0.03], "z="),
                       ([0.6, 0, 0.13, 0, 0.2], "width="), ([0.6, 0, np.nan, 0, 0.03],
                                                             "non-finite")]:
         with pytest.raises(GraspRejected, match=name):
-            plan_grasp(bad, limits)
+            plan_grasp(bad, cell)
     with pytest.raises(GraspRejected, match="speed_scale"):
-        plan_grasp(g, limits, speed_scale=2.0)
-    abort = abort_plan((0.6, 0.0, 0.13, 0.2), limits)
-    assert abort[0].command == "fingers" and abort[0].width == limits.max_opening
+        plan_grasp(g, cell, speed_scale=2.0)
+    abort = abort_plan((0.6, 0.0, 0.13, 0.2), cell)
+    assert abort[0].command == "fingers" and abort[0].width == cell.gripper.max_opening
     assert abort[1].pose[2] == pytest.approx(0.13 + limits.clearance)
 
 
 def test_plan_from_a_hand_left_in_the_clay_opens_and_lifts_straight_up_first(cell):
-    limits = Limits.from_cell(cell.raw)
     left = (0.58, -0.01, 0.12, 0.7)           # a driver died mid-squeeze here
-    plan = plan_grasp([0.6, 0.01, 0.13, 0.4, 0.03], limits, start_pose=left)
-    assert plan[0].command == "fingers" and plan[0].width == limits.max_opening
-    assert plan[1].command == "move" and plan[1].pose == (0.58, -0.01, safe_height(limits), 0.7)
-    assert plan[2:] == plan_grasp([0.6, 0.01, 0.13, 0.4, 0.03], limits)
-    up_high = (*limits.observation_pose, 0.0)
-    assert plan_grasp([0.6, 0.01, 0.13, 0.4, 0.03], limits, start_pose=up_high) == \
-        plan_grasp([0.6, 0.01, 0.13, 0.4, 0.03], limits)
-    release = release_plan((0.6, 0.0, 0.13, 0.2), limits)
+    plan = plan_grasp([0.6, 0.01, 0.13, 0.4, 0.03], cell, start_pose=left)
+    assert plan[0].command == "fingers" and plan[0].width == cell.gripper.max_opening
+    assert plan[1].command == "move" and plan[1].pose == (0.58, -0.01, safe_height(cell), 0.7)
+    assert plan[2:] == plan_grasp([0.6, 0.01, 0.13, 0.4, 0.03], cell)
+    up_high = (*cell.observation_pose, 0.0)
+    assert plan_grasp([0.6, 0.01, 0.13, 0.4, 0.03], cell, start_pose=up_high) == \
+        plan_grasp([0.6, 0.01, 0.13, 0.4, 0.03], cell)
+    release = release_plan((0.6, 0.0, 0.13, 0.2), cell)
     assert [s.command for s in release] == ["fingers", "move"]
-    assert release[1].pose == pytest.approx((0.6, 0.0, 0.13 + limits.clearance, 0.2))
-
-
-def test_franky_plan_without_a_robot():
-    (move,) = franky_plan("move", (0.6, 0.0, 0.2, math.pi / 2), speed=0.05, max_speed=0.1)
-    assert move[0] == "CartesianMotion" and move[1]["relative_dynamics_factor"] == 0.5
-    q = move[1]["quaternion_xyzw"]
-    assert np.isclose(np.linalg.norm(q), 1.0)
-    (grasp,) = franky_plan("grasp", width=0.02, speed=0.05, force=60.0)
-    assert grasp == ("gripper.grasp", {"width": 0.02, "speed": 0.05, "force": 60.0,
-                                       "epsilon_inner": 0.005, "epsilon_outer": 0.08})
-    assert [c for c, _ in franky_plan("stop")] == ["robot.stop", "gripper.stop"]
+    assert release[1].pose == pytest.approx((0.6, 0.0, 0.13 + cell.workspace.clearance, 0.2))

@@ -8,7 +8,7 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 venv="${SCULPT_VENV:-$root/.venv}"
 stamp="$venv/.sculpt-setup-stamp"
-python_packages=(sculpt_msgs_py sculpt_perception sculpt_policy sculpt_robot)
+python_packages=(sculpt_msgs_py sculpt_perception sculpt_policy sculpt_robot sculpt_sim sculpt_eval)
 
 log() { printf '[setup] %s\n' "$*"; }
 
@@ -78,8 +78,11 @@ log "building sculpt_msgs"
 AMENT_PREFIX_PATH="$venv" CMAKE_PREFIX_PATH="$venv" VIRTUAL_ENV="$venv" PATH="$venv/bin:$PATH" \
   quiet_pip install --no-build-isolation --no-deps --force-reinstall ./src/sculpt_msgs
 
-# 6. Our Python packages, editable, so a change in src/ needs no reinstall.
+# 6. Our Python packages, editable, so a change in src/ needs no reinstall. Uninstalled first:
+# when a console script moves from one package to another, reinstalling the old owner after the
+# new one would delete the script again.
 log "installing ${python_packages[*]} (editable)"
+"${pip[@]}" uninstall -y "${python_packages[@]}" >/dev/null 2>&1 || true
 editable=()
 for p in "${python_packages[@]}"; do editable+=(-e "./src/$p"); done
 quiet_pip install --no-build-isolation --no-deps --force-reinstall "${editable[@]}"

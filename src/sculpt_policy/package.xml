@@ -3,7 +3,7 @@
 <package format="3">
   <name>sculpt_policy</name>
   <version>0.1.0</version>
-  <description>SculptDiff: PointBERT encoder + conditional U-Net diffusion policy, baselines, training, evaluation and the policy_server node.</description>
+  <description>SculptDiff: PointBERT encoder + conditional U-Net diffusion policy, baselines, training, metrics and the policy_server node.</description>
   <maintainer email="sculptdiff-cell@example.org">SculptDiff cell developers</maintainer>
   <license>MIT</license>
 

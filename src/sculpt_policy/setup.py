@@ -21,7 +21,7 @@ setup(
             "policy_server = sculpt_policy.server_node:main",
             "sculpt-train = sculpt_policy.train:main",
             "sculpt-bench-policy = sculpt_policy.bench:main",
-            "sculpt-load-policy = sculpt_policy.load:main",
+            "sculpt-load-policy = sculpt_policy.load_test:main",
         ],
     },
 )

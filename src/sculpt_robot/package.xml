@@ -3,14 +3,13 @@
 <package format="3">
   <name>sculpt_robot</name>
   <version>0.1.0</version>
-  <description>Gripper driver, simulated cell (clay simulator, virtual D415s, fake_hardware) and the sculpt loop.</description>
+  <description>The robot: gripper_driver and its backends (simulated arm over ROS, Franka via franky), grasp motion plans, the sculpt loop, episodes as rosbag2, bringup.</description>
   <maintainer email="sculptdiff-cell@example.org">SculptDiff cell developers</maintainer>
   <license>MIT</license>
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sculpt_msgs</exec_depend>
   <exec_depend>sculpt_msgs_py</exec_depend>
-  <exec_depend>sculpt_perception</exec_depend>
   <exec_depend>sculpt_policy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>

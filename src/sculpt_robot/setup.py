@@ -18,15 +18,9 @@ setup(
     license="MIT",
     entry_points={
         "console_scripts": [
-            "fake_hardware = sculpt_robot.fake_hardware_node:main",
             "gripper_driver = sculpt_robot.gripper_driver_node:main",
             "sculpt_loop = sculpt_robot.sculpt_loop_node:main",
-            "sculpt-gen-demos = sculpt_robot.demos:main",
-            "sculpt-render = sculpt_robot.render:main",
-            "sculpt-demo = sculpt_robot.demo:main",
-            "sculpt-eval = sculpt_robot.evaluate:main",
             "sculpt-bag-repair = sculpt_robot.bag:repair_main",
-            "sculpt-soak = sculpt_robot.soak:main",
             "bringup = sculpt_robot.bringup:main",
         ],
     },

@@ -5,12 +5,11 @@
 import argparse
 import sys
 
-import yaml
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import PointCloud2
 
-from sculpt_msgs_py.paths import config_path
+from sculpt_msgs_py.cell_config import load_cell
 from sculpt_msgs_py.runtime import run_node
 from sculpt_perception.bench import render_messages
 
@@ -18,12 +17,11 @@ from sculpt_perception.bench import render_messages
 class CameraPublisher(Node):
     def __init__(self, args):
         super().__init__("camera_publisher")
-        with open(config_path("cell.yaml")) as f:
-            cell = yaml.safe_load(f)
+        cell = load_cell()
         self.args = args
         self.clouds = render_messages(cell)
-        self.cams = cell["cameras"]
-        self.pubs = [self.create_publisher(PointCloud2, c["topic"], qos_profile_sensor_data)
+        self.cams = cell.cameras
+        self.pubs = [self.create_publisher(PointCloud2, c.topic, qos_profile_sensor_data)
                      for c in self.cams]
         self.start = self.get_clock().now()
         self.count = 0
@@ -35,7 +33,7 @@ class CameraPublisher(Node):
         stop_after = dict(s.split("=") for s in self.args.stop_after)
         self.count += 1
         for cam, pub, msg in zip(self.cams, self.pubs, self.clouds):
-            name = cam["name"]
+            name = cam.name
             if name in self.args.silent or elapsed > float(stop_after.get(name, 1e9)):
                 continue
             msg.header.stamp = now.to_msg()

@@ -3,9 +3,12 @@
 Decoding reads the message buffer through a structured numpy view (np.frombuffer), so a
 307,200-point RealSense cloud decodes without any per-point Python.
 
-Layout written by ``arrays_to_cloud`` is the one realsense-ros publishes: little-endian
-``x, y, z`` float32 at offsets 0, 4, 8 and, when colour is given, ``rgb`` at offset 12 as a
-float32 whose bytes are b, g, r, 0 (i.e. the uint32 0x00RRGGBB reinterpreted), point_step 16.
+Decoding takes any little-endian layout (fields in any order, padding, row padding). The
+layout ``arrays_to_cloud`` writes: ``x, y, z`` float32 at offsets 0, 4, 8 and, when colour is
+given, ``rgb`` at offset 12 as a float32 whose bytes are b, g, r, 0 (the uint32 0x00RRGGBB
+reinterpreted), point_step 16. (realsense-ros 4.x publishes rgb at offset 16 with point_step
+20; the decoder reads both.) A cloud that declares a field name twice is refused: which of the
+two a reader would take is undefined.
 """
 from __future__ import annotations
 
@@ -92,6 +95,14 @@ def point_records(msg: PointCloud2, names: dict[str, str]) -> np.ndarray:
     return np.ascontiguousarray(rows).view(dtype).reshape(-1)
 
 
+def check_unique_fields(msg: PointCloud2) -> None:
+    seen = set()
+    for f in msg.fields:
+        if f.name in seen:
+            raise ValueError(f"PointCloud2 declares the field '{f.name}' more than once")
+        seen.add(f.name)
+
+
 def decode_points(msg: PointCloud2, with_rgb: bool = True
                   ) -> tuple[np.ndarray, np.ndarray | None]:
     """x, y, z as (N, 3) float32 and rgb as (N, 3) uint8 (or None), NaN/inf points kept.
@@ -99,6 +110,7 @@ def decode_points(msg: PointCloud2, with_rgb: bool = True
     For pipelines that filter anyway (a crop drops NaN, as every comparison with NaN is
     false): they save the compaction pass. Validation is the same as ``cloud_to_arrays``.
     """
+    check_unique_fields(msg)
     fields = {axis: _field_dtype(msg, axis, (PointField.FLOAT32,), required=True)
               for axis in "xyz"}
     rgb_field = _field_dtype(msg, "rgb", (PointField.FLOAT32, PointField.UINT32),
@@ -135,8 +147,8 @@ def finite_mask(xyz: np.ndarray) -> np.ndarray:
 def cloud_to_arrays(msg: PointCloud2, with_rgb: bool = True) -> CloudArrays:
     """Decode x, y, z (and rgb if present and asked for); NaN/inf points are dropped.
 
-    Raises ValueError naming the problem for big-endian data, missing or mistyped x/y/z,
-    fields outside point_step, data shorter than row_step*height, or row_step < width*point_step.
+    Raises ValueError naming the problem for big-endian data, missing, duplicated or mistyped
+    x/y/z, fields outside point_step, data shorter than row_step*height, or row_step < width*point_step.
     """
     xyz, rgb = decode_points(msg, with_rgb)
     finite = finite_mask(xyz)

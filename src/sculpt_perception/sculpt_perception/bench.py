@@ -11,9 +11,8 @@ import argparse
 import time
 
 import numpy as np
-import yaml
 
-from sculpt_msgs_py.paths import config_path
+from sculpt_msgs_py.cell_config import CellConfig, load_cell
 from sculpt_msgs_py.point_cloud2 import arrays_to_cloud, cloud_to_arrays, decode_points
 
 from .colour import rgb_to_lab
@@ -21,17 +20,18 @@ from .fusion import FusionConfig, crop_camera, fuse
 from .virtual_camera import box_surface_samples, cameras_from_cell, finger_boxes, stage_box
 
 
-def render_messages(cell: dict, seed: int = 0):
+def render_messages(cell: CellConfig, seed: int = 0):
     """Four organised 640x480 clouds of a green block on the stage, floor behind, fingers
     parked beside the clay (in view: they must be cropped or colour-rejected)."""
     rng = np.random.default_rng(seed)
     stage = stage_box(cell)
-    top = cell["stage"]["top_z"]
-    size = np.array(cell["clay"]["size"])
-    pts, normals = box_surface_samples([*cell["stage"]["centre"], top + size[2] / 2], size)
-    fingers = finger_boxes(cell, [cell["stage"]["centre"][0] + 0.09,
-                                  cell["stage"]["centre"][1], top + 0.05, 0.0], 0.08)
-    colour = np.array(cell["clay"]["colour"], np.float32)
+    top = cell.stage.top_z
+    size = np.array(cell.clay.size)
+    cx, cy = cell.stage.centre
+    pts, normals = box_surface_samples([cx, cy, top + size[2] / 2], size)
+    fingers = finger_boxes(cell.gripper, [cx + 0.09, cy, top + 0.05, 0.0],
+                           cell.gripper.max_opening)
+    colour = np.array(cell.clay.colour, np.float32)
     msgs = []
     for i, cam in enumerate(cameras_from_cell(cell)):
         xyz, rgb = cam.render([stage, *fingers], pts, normals, colour, rng)
@@ -94,9 +94,8 @@ def main(argv=None) -> None:
     parser.add_argument("--runs", type=int, default=30)
     parser.add_argument("--cell", default="cell.yaml")
     args = parser.parse_args(argv)
-    with open(config_path(args.cell)) as f:
-        cell = yaml.safe_load(f)
-    cfg = FusionConfig.from_dict(cell)
+    cell = load_cell(args.cell)
+    cfg = FusionConfig.from_cell(cell)
     msgs = render_messages(cell)
     print(f"input: {len(msgs)} PointCloud2 of {msgs[0].width}x{msgs[0].height} points "
           f"(point_step {msgs[0].point_step})")

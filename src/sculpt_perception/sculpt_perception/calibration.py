@@ -1,4 +1,4 @@
-"""Camera extrinsics: load/save, and refinement of one camera against another with open3d ICP.
+"""Camera extrinsics: refinement of one camera against another with open3d ICP.
 
     sculpt-calibrate refine --camera cam2 --reference cam1 --source cam2.npy --target cam1.npy \
         [--cell cell.yaml] [--output config/extrinsics.yaml]
@@ -6,40 +6,18 @@
 ``--source``/``--target`` are (N, 3) .npy clouds in each camera's optical frame (e.g. saved from
 the cameras' topics); both are moved to the base frame with the current extrinsics, cropped to
 the stage sphere, and ICP aligns the camera's cloud to the reference's. Prints fitness/RMSE.
+The extrinsics file format is sculpt_msgs_py.cell_config's (save_extrinsics / load_extrinsics).
 """
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 import numpy as np
-import yaml
 
-from sculpt_msgs_py.paths import config_path
+from sculpt_msgs_py.cell_config import save_extrinsics
+from sculpt_msgs_py.transforms import apply
 
 from .fusion import load_fusion_config
-from .transforms import apply, matrix_to_quaternion
-
-
-def save_extrinsics(path, extrinsics: dict) -> None:
-    """Write {camera: 4x4 base <- camera} as position + quaternion (atomically)."""
-    cams = []
-    for name, t in extrinsics.items():
-        q = matrix_to_quaternion(t[:3, :3])
-        cams.append({"name": name, "extrinsics": {
-            "position": [round(float(v), 6) for v in t[:3, 3]],
-            "orientation": [round(float(v), 8) for v in q]}})
-    path = Path(path)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(yaml.safe_dump({"cameras": cams}, sort_keys=False))
-    tmp.replace(path)
-
-
-def load_extrinsics(path) -> dict:
-    from .transforms import transform_from_config
-    with open(config_path(path)) as f:
-        data = yaml.safe_load(f)
-    return {c["name"]: transform_from_config(c["extrinsics"]) for c in data["cameras"]}
 
 
 def refine(source_cam: np.ndarray, target_cam: np.ndarray, source_T: np.ndarray,

@@ -6,26 +6,21 @@ of a synchronised group on a timer, and on demand for CaptureCloud).
 from __future__ import annotations
 
 import threading
-import time
 
 import numpy as np
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
-                       qos_profile_sensor_data)
+from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import PointCloud2
 from sculpt_msgs.srv import CaptureCloud
 
 from sculpt_msgs_py.point_cloud2 import (arrays_to_cloud, cloud_size, decode_points,
                                          stamp_to_ns)
-from sculpt_msgs_py.runtime import run_node
+from sculpt_msgs_py.runtime import LATCHED, run_node
 
+from .capture import MISSING_CAMERA_POLICIES, wait_for_group
 from .fusion import FusionError, crop_camera, fuse, load_fusion_config
 from .sync import CloudSynchronizer
-
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                     history=HistoryPolicy.KEEP_LAST)
 
 
 class CloudFusionNode(Node):
@@ -51,7 +46,8 @@ class CloudFusionNode(Node):
             raise ValueError(f"parameter camera_topics has {len(topics)} topics for "
                              f"{len(self.cfg.cameras)} cameras in {cell_config}")
         self.sync = CloudSynchronizer([c.name for c in self.cfg.cameras],
-                                      int(self.slop_s * 1e9), int(self.camera_timeout_s * 1e9))
+                                      int(self.slop_s * 1e9), int(self.camera_timeout_s * 1e9),
+                                      start_ns=self.now_ns())
         self.rng = np.random.default_rng(self.cfg.downsample.seed)
         self._fuse_lock = threading.Lock()
         self._last_key = None
@@ -73,9 +69,9 @@ class CloudFusionNode(Node):
             f"capture on {capture_service}")
 
     def _validate(self):
-        if self.missing_camera not in ("fuse_others", "refuse"):
-            raise ValueError("parameter missing_camera must be 'fuse_others' or 'refuse', got "
-                             f"{self.missing_camera!r}")
+        if self.missing_camera not in MISSING_CAMERA_POLICIES:
+            raise ValueError(f"parameter missing_camera must be one of {MISSING_CAMERA_POLICIES}"
+                             f", got {self.missing_camera!r}")
         for name in ("sync_slop", "camera_timeout", "publish_rate", "capture_timeout",
                      "max_capture_timeout", "max_input_points"):
             if self.get_parameter(name).value <= 0:
@@ -140,31 +136,11 @@ class CloudFusionNode(Node):
         if not np.isfinite(timeout):
             timeout = self.capture_timeout_s
         timeout = min(timeout, self.max_capture_timeout_s)     # no request holds a thread long
-        deadline = time.monotonic() + timeout
-        allow = self.missing_camera == "fuse_others"
-        group = None
-        dead = []
-        while True:
-            group = self.sync.group(self.now_ns(), not_before, allow_missing=allow)
-            remaining = deadline - time.monotonic()
-            if group is not None or remaining <= 0:
-                break
-            dead = self.sync.dead(self.now_ns())
-            if dead and not allow:
-                break           # refuse: a silent camera fails the capture now, not at timeout
-            self.sync.wait(min(remaining, 0.1))
-        if group is None and allow:
-            # At the deadline, fuse whichever cameras have a cloud after not_before.
-            group = self.sync.group(self.now_ns(), not_before, allow_missing=True,
-                                    wait_for_live=False)
+        wait = wait_for_group(self.sync, not_before, timeout, self.missing_camera, self.now_ns,
+                              self.camera_timeout_s)
+        group = wait.group
         if group is None:
-            dead = dead or self.sync.dead(self.now_ns())
-            response.success = False
-            response.message = (
-                f"refused: no cloud for {self.camera_timeout_s} s from {', '.join(dead)} "
-                "(missing_camera=refuse)" if dead and not allow else
-                f"no camera clouds stamped after {not_before / 1e9:.3f} s within "
-                f"{timeout:.2f} s" + (f" (silent: {', '.join(dead)})" if dead else ""))
+            response.success, response.message = False, wait.reason
             self.get_logger().warning(f"capture failed: {response.message}")
             return response
         try:

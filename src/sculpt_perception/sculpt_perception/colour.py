@@ -5,6 +5,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sculpt_msgs_py.cell_config import COLOUR_CHANNELS, ColourConfig
+
 # sRGB (D65) -> XYZ
 _RGB_TO_XYZ = np.array([[0.4124564, 0.3575761, 0.1804375],
                         [0.2126729, 0.7151522, 0.0721750],
@@ -47,26 +49,20 @@ class ColourRule:
 
     Defaults: green clay in CIELAB, a* < -5 and b* > -5, as the published reference code.
     HSV channels are h (degrees, a range with min > max wraps through 0), s and v in [0, 1].
+    The cell config validates space and channel names (sculpt_msgs_py.cell_config).
     """
 
     space: str = "lab"
     ranges: dict = field(default_factory=lambda: {"a": [None, -5.0], "b": [-5.0, None]})
 
-    CHANNELS = {"lab": ("L", "a", "b"), "hsv": ("h", "s", "v")}
-
     def __post_init__(self):
-        if self.space not in self.CHANNELS:
-            raise ValueError(f"colour space must be 'lab' or 'hsv', got {self.space!r}")
-        for name in self.ranges:
-            if name not in self.CHANNELS[self.space]:
-                raise ValueError(f"colour channel {name!r} is not one of "
-                                 f"{self.CHANNELS[self.space]} for space {self.space!r}")
+        ColourConfig(self.space, self.ranges).check("colour")
 
     def mask(self, rgb: np.ndarray) -> np.ndarray:
         values = rgb_to_lab(rgb) if self.space == "lab" else rgb_to_hsv(rgb)
         keep = np.ones(len(rgb), dtype=bool)
         for name, (lo, hi) in self.ranges.items():
-            v = values[:, self.CHANNELS[self.space].index(name)]
+            v = values[:, COLOUR_CHANNELS[self.space].index(name)]
             if self.space == "hsv" and name == "h" and lo is not None and hi is not None \
                     and lo > hi:
                 keep &= (v >= lo) | (v <= hi)

@@ -22,8 +22,11 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from sculpt_msgs_py.cell_config import (BasePlaneConfig, Camera, CellConfig, CropConfig,
+                                        DownsampleConfig, OutlierConfig, load_cell)
+from sculpt_msgs_py.transforms import apply
+
 from .colour import ColourRule
-from .transforms import apply, transform_from_config
 
 log = logging.getLogger(__name__)
 
@@ -33,71 +36,11 @@ class FusionError(ValueError):
 
 
 @dataclass
-class CameraConfig:
-    name: str
-    topic: str
-    frame_id: str
-    base_from_camera: np.ndarray     # 4x4, base <- camera optical frame
-
-
-@dataclass
-class CropConfig:
-    box_min: tuple = (-np.inf, -np.inf, -np.inf)
-    box_max: tuple = (np.inf, np.inf, np.inf)
-    sphere_centre: tuple | None = None
-    sphere_radius: float | None = None
-    z_above: float | None = None      # stage top: keep z > z_above + margin
-    z_margin: float = 0.002
-
-
-@dataclass
-class OutlierConfig:
-    """Statistical outlier removal.
-
-    ``method: knn`` is the open3d / reference rule: mean distance to ``neighbours`` nearest
-    points above mean + std_ratio * std is an outlier (a KD-tree; ~20 ms per 5k points here).
-    ``method: grid`` (default) judges local density instead: points are counted on a grid of
-    ``cell`` metres, each point's density is the count in its 3x3x3 cells, and a density below
-    ``min_density`` or below ``relative_density`` x the median is an outlier. O(N), about a
-    millisecond for 40k points. Isolated flying pixels, the outliers of a stereo depth
-    camera, have a density of a few points, while the clay's edges keep about half the
-    median, so edges survive (a mean - k*std rule on density cuts them).
-    """
-
-    before_colour: bool = False
-    after_colour: bool = True
-    method: str = "grid"
-    neighbours: int = 20
-    std_ratio: float = 2.0
-    cell: float = 0.004
-    min_density: int = 8
-    relative_density: float = 0.1
-
-
-@dataclass
-class BasePlaneConfig:
-    enabled: bool = True
-    z: float | None = None            # default: crop.z_above (the stage top)
-    spacing: float = 0.003            # grid spacing of the synthesised base (m)
-    footprint_cell: float = 0.004     # occupancy grid cell for the clay footprint (m)
-    closing_cells: int = 1            # morphological closing of the footprint, in cells
-
-
-@dataclass
-class DownsampleConfig:
-    points: int = 2048
-    method: str = "fps"               # "fps" (fpsample) or "uniform" (without replacement)
-    seed: int = 0
-    when_too_few: str = "upsample"    # "upsample": repeat points and warn; "refuse": raise
-    # FPS runs over a uniform random subset of at most this many points: 4x oversampling
-    # keeps FPS's even coverage and cuts its cost (13 ms -> 3 ms for 44k clay points here).
-    fps_candidates: int = 8192
-
-
-@dataclass
 class FusionConfig:
+    """What the pipeline needs, built from the cell config (cameras + ``fusion`` section)."""
+
     base_frame: str = "base_link"
-    cameras: list = field(default_factory=list)
+    cameras: tuple = ()                 # sculpt_msgs_py.cell_config.Camera
     crop: CropConfig = field(default_factory=CropConfig)
     colour: ColourRule = field(default_factory=ColourRule)
     outliers: OutlierConfig = field(default_factory=OutlierConfig)
@@ -106,32 +49,14 @@ class FusionConfig:
     min_clay_points: int = 64
 
     @classmethod
-    def from_dict(cls, cell: dict) -> "FusionConfig":
-        """Build from the parsed config/cell.yaml (keys ``base_frame``, ``cameras``, ``fusion``)."""
-        fusion = dict(cell.get("fusion", {}))
-        cameras = [CameraConfig(name=c["name"], topic=c["topic"], frame_id=c["frame_id"],
-                                base_from_camera=transform_from_config(c["extrinsics"]))
-                   for c in cell.get("cameras", [])]
-        names = [c.name for c in cameras]
-        if len(set(names)) != len(names):
-            raise ValueError(f"camera names must be unique, got {names}")
-        crop = CropConfig(**fusion.get("crop", {}))
-        colour = ColourRule(**fusion.get("colour", {}))
-        outliers = OutlierConfig(**fusion.get("outliers", {}))
-        base = BasePlaneConfig(**fusion.get("base_plane", {}))
-        down = DownsampleConfig(**fusion.get("downsample", {}))
-        if down.method not in ("fps", "uniform"):
-            raise ValueError(f"fusion.downsample.method must be 'fps' or 'uniform', "
-                             f"got {down.method!r}")
-        if outliers.method not in ("grid", "knn"):
-            raise ValueError("fusion.outliers.method must be 'grid' or 'knn'")
-        if down.when_too_few not in ("upsample", "refuse"):
-            raise ValueError("fusion.downsample.when_too_few must be 'upsample' or 'refuse'")
-        return cls(base_frame=cell.get("base_frame", "base_link"), cameras=cameras, crop=crop,
-                   colour=colour, outliers=outliers, base_plane=base, downsample=down,
-                   min_clay_points=int(fusion.get("min_clay_points", 64)))
+    def from_cell(cls, cell: CellConfig) -> "FusionConfig":
+        f = cell.fusion
+        return cls(base_frame=cell.base_frame, cameras=cell.cameras, crop=f.crop,
+                   colour=ColourRule(f.colour.space, dict(f.colour.ranges)),
+                   outliers=f.outliers, base_plane=f.base_plane, downsample=f.downsample,
+                   min_clay_points=f.min_clay_points)
 
-    def camera(self, name: str) -> CameraConfig:
+    def camera(self, name: str) -> Camera:
         for cam in self.cameras:
             if cam.name == name:
                 return cam
@@ -157,7 +82,7 @@ class FusedCloud:
     upsampled: bool        # fewer points than N were available and some are repeated
 
 
-def crop_camera(xyz_cam: np.ndarray, rgb: np.ndarray | None, camera: CameraConfig,
+def crop_camera(xyz_cam: np.ndarray, rgb: np.ndarray | None, camera: Camera,
                 crop: CropConfig, stamp_ns: int = 0) -> CameraPoints:
     """Step 1 for one camera: sphere crop in the camera frame, then transform to base.
 
@@ -192,7 +117,15 @@ def knn_inliers(xyz: np.ndarray, neighbours: int, std_ratio: float) -> np.ndarra
 
 def grid_density_inliers(xyz: np.ndarray, cell: float, min_density: int,
                          relative_density: float) -> np.ndarray:
-    """Mask of inliers by local density on a grid (see OutlierConfig)."""
+    """Mask of inliers by local density on a grid.
+
+    Points are counted on a grid of ``cell`` metres, each point's density is the count in its
+    3x3x3 cells, and a density below ``min_density`` or below ``relative_density`` x the
+    median is an outlier. O(N), about a millisecond for 40k points. Isolated flying pixels,
+    the outliers of a stereo depth camera, have a density of a few points, while the clay's
+    edges keep about half the median, so edges survive (a mean - k*std rule on density cuts
+    them). The ``knn`` method (open3d's rule) costs ~20 ms per 5k points here.
+    """
     if len(xyz) == 0:
         return np.ones(0, dtype=bool)
     ijk = np.floor((xyz - xyz.min(axis=0)) / cell).astype(np.int64) + 1
@@ -318,18 +251,6 @@ def fuse_raw(clouds: dict, cfg: FusionConfig, rng=None) -> FusedCloud:
 
 
 def load_fusion_config(path="cell.yaml", extrinsics_file: str = "") -> FusionConfig:
-    """FusionConfig from a cell YAML (config/cell.yaml by default).
-
-    ``extrinsics_file`` (written by ``sculpt-calibrate refine --output``) overrides the
-    extrinsics of the cameras it names.
-    """
-    import yaml
-
-    from sculpt_msgs_py.paths import config_path
-    with open(config_path(path)) as f:
-        cfg = FusionConfig.from_dict(yaml.safe_load(f))
-    if extrinsics_file:
-        from .calibration import load_extrinsics
-        for name, t in load_extrinsics(extrinsics_file).items():
-            cfg.camera(name).base_from_camera = t
-    return cfg
+    """FusionConfig of a cell config (config/cell.yaml by default); ``extrinsics_file``
+    (written by ``sculpt-calibrate refine --output``) overrides the cameras it names."""
+    return FusionConfig.from_cell(load_cell(path, extrinsics_file))

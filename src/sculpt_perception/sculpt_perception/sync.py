@@ -2,13 +2,16 @@
 
 Keeps only the latest cloud of each camera (bounded memory). A group is the latest cloud of
 each camera whose stamps lie within ``slop`` of the newest one; a camera that has sent nothing
-for ``max_age`` (receipt time) counts as dead.
+for ``max_age`` (receipt time), or has sent nothing in ``max_age`` since ``start_ns``, counts as
+dead.
 """
 from __future__ import annotations
 
 import threading
 from dataclasses import dataclass
 from typing import Any
+
+import numpy as np
 
 
 @dataclass
@@ -27,9 +30,12 @@ class Group:
 
 
 class CloudSynchronizer:
-    def __init__(self, names, slop_ns: int, max_age_ns: int):
+    def __init__(self, names, slop_ns: int, max_age_ns: int, start_ns: int | None = None):
         self.names = list(names)
         self.slop_ns, self.max_age_ns = int(slop_ns), int(max_age_ns)
+        # A camera not heard from yet is dead only max_age after the start (a node started a
+        # moment before its cameras is not told they are unplugged); None: dead at once.
+        self.start_ns = start_ns
         self._latest: dict[str, Entry] = {}
         self.changed = threading.Condition()
 
@@ -71,8 +77,12 @@ class CloudSynchronizer:
             return Group({n: e.data for n, e in members.items()}, missing, newest, key)
 
     def dead_locked(self, now_ns: int) -> list[str]:
-        return [n for n in self.names if n not in self._latest
-                or now_ns - self._latest[n].received_ns > self.max_age_ns]
+        def silent_since(n):
+            entry = self._latest.get(n)
+            if entry is not None:
+                return entry.received_ns
+            return self.start_ns if self.start_ns is not None else -np.inf
+        return [n for n in self.names if now_ns - silent_since(n) > self.max_age_ns]
 
     def wait(self, timeout: float) -> None:
         with self.changed:

@@ -6,8 +6,9 @@ surface is closed). Depth noise grows with the square of the range, as for an ac
 camera, and surfaces seen at grazing angles give no depth. Output per camera: 640x480 points in
 the camera's optical frame (NaN where there is no depth) and rgb, ready for arrays_to_cloud.
 
-It lives in perception because it is the camera model; the simulated cell (sculpt_robot) renders
-its clay through it, and perception's tests and benchmark render synthetic scenes with it.
+It lives in perception, not in the simulator, because it is the camera model: perception's tests,
+benchmark and calibration render synthetic scenes with it without depending on the simulated
+cell (sculpt_sim), which renders its clay through it.
 """
 from __future__ import annotations
 
@@ -15,24 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .transforms import transform_from_config
+from sculpt_msgs_py.cell_config import CameraModel, CellConfig, Gripper
 
 FLOOR_COLOUR = np.array([120, 95, 70], np.float32)     # wooden table
 BACKGROUND_Z = 0.0
-
-
-@dataclass
-class CameraModel:
-    width: int = 640
-    height: int = 480
-    fx: float = 615.0
-    fy: float = 615.0
-    cx: float = 320.0
-    cy: float = 240.0
-    min_range: float = 0.16
-    max_range: float = 3.0
-    noise_at_1m: float = 0.002
-    grazing_dropout_deg: float = 75.0
 
 
 @dataclass
@@ -146,28 +133,25 @@ class VirtualCamera:
         return xyz, rgb
 
 
-def cameras_from_cell(cell_raw: dict) -> list[VirtualCamera]:
-    model = CameraModel(**cell_raw.get("camera_model", {}))
-    return [VirtualCamera(c["name"], c["frame_id"], transform_from_config(c["extrinsics"]),
-                          model) for c in cell_raw["cameras"]]
+def cameras_from_cell(cell: CellConfig) -> list[VirtualCamera]:
+    return [VirtualCamera(c.name, c.frame_id, c.base_from_camera, cell.camera_model)
+            for c in cell.cameras]
 
 
-def stage_box(cell_raw: dict) -> Box:
-    st = cell_raw["stage"]
-    top = float(st["top_z"])
-    return Box(centre=np.array([*st["centre"], top / 2]),
-               half=np.array([*st["half_size"], top / 2]), yaw=0.0,
-               colour=np.array(st.get("colour", [150, 150, 155]), np.float32))
+def stage_box(cell: CellConfig) -> Box:
+    st = cell.stage
+    return Box(centre=np.array([*st.centre, st.top_z / 2]),
+               half=np.array([*st.half_size, st.top_z / 2]), yaw=0.0,
+               colour=np.array(st.colour, np.float32))
 
 
-def finger_boxes(cell_raw: dict, grasp, opening: float) -> list[Box]:
+def finger_boxes(gripper: Gripper, grasp, opening: float) -> list[Box]:
     """The two fingers at a grasp pose with the given fingertip distance (for occlusion)."""
-    g = cell_raw["gripper"]
     x, y, z, yaw = grasp[:4]
     axis = np.array([np.cos(yaw), np.sin(yaw), 0.0])
-    half = np.array([g["finger_thickness"] / 2, g["pad_width"] / 2, 0.06])
-    colour = np.array(g.get("colour", [40, 40, 40]), np.float32)
-    centre_z = z - g["pad_height"] / 2 + half[2]
+    half = np.array([gripper.finger_thickness / 2, gripper.pad_width / 2, 0.06])
+    colour = np.array(gripper.colour, np.float32)
+    centre_z = z - gripper.pad_height / 2 + half[2]
     return [Box(centre=np.array([x, y, centre_z]) + side * (opening / 2 + half[0]) * axis,
                 half=half, yaw=float(yaw), colour=colour) for side in (-1, 1)]
 

@@ -13,8 +13,9 @@ import numpy as np
 import torch
 from torch import nn
 
+from .conditioning import normalise_clouds, normalise_previous
 from .pointbert import PointBERT
-from .policy import ACTION_DIM, normalise_clouds, normalise_previous
+from .policy_config import ACTION_DIM
 
 
 class ACTPolicy(nn.Module):

@@ -22,11 +22,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from sculpt_msgs_py.cell_config import load_cell
+
 from .checkpoint import save_checkpoint
-from .inference import DiffusionPredictor
+from .checkpoint_predictor import CheckpointPredictor
 from .normalizer import MinMaxNormalizer
-from .policy import PolicyConfig, SculptDiffPolicy
+from .policy import SculptDiffPolicy
+from .policy_config import PolicyConfig
 from .registry import resolve_model_path
+from .synthetic import synthetic_clouds
 from .train import load_config
 
 
@@ -35,23 +39,18 @@ def stats(times) -> str:
     return f"p50 {np.median(ms):7.1f} ms  p90 {np.percentile(ms, 90):7.1f} ms  (n={len(ms)})"
 
 
-def clouds(seed=0):
-    rng = np.random.default_rng(seed)
-    state = (rng.normal(0, 0.02, (2048, 3)) + [0.6, 0.0, 0.12]).astype(np.float32)
-    goal = (rng.normal(0, 0.02, (2048, 3)) + [0.6, 0.0, 0.12]).astype(np.float32)
-    return state, goal
-
-
 def random_checkpoint(preset: str, root: Path) -> Path:
+    """A checkpoint of the preset with random weights, its normaliser spanning the workspace."""
     cfg = load_config(f"policy/{preset}.yaml")
-    norm = MinMaxNormalizer([0.52, -0.08, 0.117, -1.57, 0.004, -1],
-                            [0.68, 0.08, 0.2, 1.57, 0.08, 1])
+    w = load_cell().workspace
+    norm = MinMaxNormalizer([w.x[0], w.y[0], w.z[0], w.yaw[0], w.width[0], -1],
+                            [w.x[1], w.y[1], w.z[1], w.yaw[1], w.width[1], 1])
     return save_checkpoint(root / preset, SculptDiffPolicy(PolicyConfig.from_dict(cfg["policy"]),
                                                            norm))
 
 
 def time_predictor(pred, runs, **kw):
-    state, goal = clouds()
+    state, goal = synthetic_clouds()
     pred.predict(state, goal, None, seed=1, **kw)          # warm-up
     times = []
     for i in range(runs):
@@ -104,10 +103,11 @@ def service_latency(checkpoint: Path, runs: int) -> list[float]:
         client = node.create_client(PredictGrasps, "/sculpt/predict_grasps")
         if not wait_until_ready(client, 120):
             raise RuntimeError("policy_server did not come up")
-        state, goal = clouds()
+        state, goal = synthetic_clouds()
         req = PredictGrasps.Request()
-        req.state = arrays_to_cloud(state, "panda_link0", 1)
-        req.goal = arrays_to_cloud(goal, "panda_link0", 1)
+        frame = load_cell().base_frame
+        req.state = arrays_to_cloud(state, frame, 1)
+        req.goal = arrays_to_cloud(goal, frame, 1)
         times = []
         for i in range(runs + 1):
             req.seed = i + 1
@@ -130,9 +130,9 @@ def sampler_quality(checkpoint: Path, data: Path, step_counts=(4, 6, 8, 10, 16, 
                     samples: int = 4) -> None:
     """Error of the first predicted grasp against the demonstrated one on held-out (Test)
     demos, for DDIM at several step counts and for DDPM-100 (the reference sampler)."""
-    from .dataset import read_demos
+    from .demo_files import read_demos
     demos = [d for d in read_demos(data) if d.split == "Test"]
-    pred = DiffusionPredictor(checkpoint)
+    pred = CheckpointPredictor(checkpoint)
     configs = [("ddim", k) for k in step_counts] + [("ddpm", 100)]
     for sampler, steps in configs:
         pos, width, yaw, t = [], [], [], []
@@ -171,8 +171,8 @@ def main(argv=None) -> None:
     compact_ckpt = shipped if (shipped / "config.json").exists() else random_checkpoint(
         "compact", tmp)
     paper_ckpt = random_checkpoint("paper", tmp)
-    compact = DiffusionPredictor(compact_ckpt)
-    paper = DiffusionPredictor(paper_ckpt)
+    compact = CheckpointPredictor(compact_ckpt)
+    paper = CheckpointPredictor(paper_ckpt)
     print(f"torch {torch.__version__}, {args.threads} threads; compact weights: {compact_ckpt}")
     c = time_predictor(compact, args.runs)
     print(f"compact  DDIM-{compact.policy.cfg.inference_steps:<3d} fp32: {stats(c)}")

@@ -10,8 +10,9 @@ from pathlib import Path
 import torch
 from safetensors.torch import load_file, save_file
 
+from .models import build_policy
 from .normalizer import MinMaxNormalizer
-from .policy import PolicyConfig, SculptDiffPolicy, build_policy
+from .policy_config import PolicyConfig
 
 
 def _atomic(path: Path, write) -> None:
@@ -21,7 +22,7 @@ def _atomic(path: Path, write) -> None:
     os.replace(tmp, path)
 
 
-def save_checkpoint(path, policy: SculptDiffPolicy, meta: dict | None = None,
+def save_checkpoint(path, policy: torch.nn.Module, meta: dict | None = None,
                     training_state: dict | None = None) -> Path:
     """Write the checkpoint files into directory ``path`` (other files there are kept).
 
@@ -40,7 +41,7 @@ def save_checkpoint(path, policy: SculptDiffPolicy, meta: dict | None = None,
     return path
 
 
-def load_checkpoint(path, device="cpu") -> tuple[SculptDiffPolicy, dict]:
+def load_checkpoint(path, device="cpu") -> tuple[torch.nn.Module, dict]:
     path = Path(path)
     if not (path / "config.json").is_file():
         raise FileNotFoundError(f"{path} is not a checkpoint directory (no config.json)")

@@ -12,8 +12,9 @@ the pair with the largest difference and closes to a width set by it.
 - ``linear``: segments are slices along x (SLICES); the gripper keeps a fixed yaw (closing
   along y, the line along x) and goes to the slice whose width exceeds the goal's most.
 Constants: width = clip(2 * min(rg_now, rg_goal) + WIDTH_MARGIN - WIDTH_GAIN * |difference|,
-WIDTH_LIMITS); squeeze height = lowest clay z + Z_ABOVE_BASE; done when the largest
-|difference| < DONE_EXCESS (m).
+MIN_WIDTH or the workspace's lower width limit, the workspace's upper one); squeeze height =
+lowest clay z + Z_ABOVE_BASE (never below the workspace); done when the largest |difference| < DONE_EXCESS (m). Limits come
+from the cell config.
 """
 from __future__ import annotations
 
@@ -22,9 +23,10 @@ import time
 
 import numpy as np
 
-from sculpt_msgs_py.grasp import wrap_yaw
+from sculpt_msgs_py.cell_config import Workspace, load_cell
+from sculpt_msgs_py.conventions import wrap_yaw
 
-from .inference import Prediction
+from .prediction import Prediction
 
 SECTORS = 8
 SLICES = 6
@@ -32,7 +34,7 @@ WIDTH_GAIN = 2.0
 WIDTH_MARGIN = 0.004
 Z_ABOVE_BASE = 0.017
 DONE_EXCESS = 0.002
-WIDTH_LIMITS = (0.01, 0.08)
+MIN_WIDTH = 0.01        # narrower squeezes tear the clay: the heuristic never asks for them
 
 
 def radius_of_gyration(points: np.ndarray, axis_xy, direction=None) -> float:
@@ -79,17 +81,23 @@ def slice_excess(state, goal, centre, slices=SLICES):
 
 
 class HeuristicPolicy:
-    def __init__(self, mode: str = "radial"):
+    num_points = None       # uses every point
+
+    def __init__(self, mode: str = "radial", workspace: Workspace | None = None):
         if mode not in ("radial", "linear"):
             raise ValueError(f"heuristic mode must be radial or linear, got {mode!r}")
         self.mode = mode
         self.name = f"heuristic:{mode}"
+        workspace = workspace or load_cell().workspace
+        lo, hi = workspace.width
+        self.width_limits = (max(lo, MIN_WIDTH), hi)
+        self.lowest_z = workspace.z[0]
 
     def predict(self, state, goal, previous=None, seed: int = 0) -> Prediction:
         t0 = time.perf_counter()
         state, goal = np.asarray(state, np.float64), np.asarray(goal, np.float64)
         centre = state[:, :2].mean(axis=0)
-        z = state[:, 2].min() + Z_ABOVE_BASE
+        z = max(state[:, 2].min() + Z_ABOVE_BASE, self.lowest_z)
         if self.mode == "radial":
             scores = sector_excess(state, goal, centre)
             diff, angle, rg = max(scores, key=lambda s: abs(s[0]))
@@ -99,7 +107,7 @@ class HeuristicPolicy:
             scores = slice_excess(state, goal, centre)
             diff, sx, rg = max(scores, key=lambda s: s[0])
             x, y, yaw = sx, centre[1], -math.pi / 2     # closing along y
-        width = float(np.clip(2 * rg + WIDTH_MARGIN - WIDTH_GAIN * abs(diff), *WIDTH_LIMITS))
+        width = float(np.clip(2 * rg + WIDTH_MARGIN - WIDTH_GAIN * abs(diff), *self.width_limits))
         done = abs(diff) < DONE_EXCESS
         grasp = np.array([[x, y, z, yaw, width]])
         chunk = np.column_stack([grasp, [1.0 if done else -1.0]])

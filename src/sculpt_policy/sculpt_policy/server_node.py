@@ -1,11 +1,16 @@
 """policy_server: sculpt_msgs/srv/PredictGrasps on /sculpt/predict_grasps.
 
 Parameters name one or more policies as ``name=spec`` strings, where spec is a checkpoint
-directory (diffusion policy) or a baseline (see sculpt_policy.registry); the request's
+directory (diffusion policy or ACT) or a baseline (see sculpt_policy.registry); the request's
 ``policy`` field picks one ("" = ``default_policy``, else the first). Requests are validated
-(x, y, z present and finite, min_points <= points <= max_points, same frame for state and
-goal) and answered with success=false + message when they are not; the node keeps serving.
-Predictions run in their own callback group, so the node stays responsive meanwhile.
+(x, y, z present and finite, no duplicated fields, min_points <= points <= max_points, every
+point within ``max_coordinate`` of the base frame's origin, state and goal in the cell's base
+frame) and answered with success=false + message when they are not. Whatever a policy
+produces, only grasps inside the cell's workspace limits (config/cell.yaml, the ones the
+driver enforces) are returned: a non-finite or out-of-limit grasp answers success=false naming
+the limit. The response's ``policy_points`` advertises how many points the policy samples from
+each cloud. The node keeps serving after any failure; predictions run in their own callback
+group, so it stays responsive meanwhile.
 """
 from __future__ import annotations
 
@@ -18,22 +23,30 @@ from rclpy.node import Node
 from sculpt_msgs.srv import PredictGrasps
 from visualization_msgs.msg import Marker, MarkerArray
 
+from sculpt_msgs_py.cell_config import GraspRejected, load_cell
 from sculpt_msgs_py.grasp import grasp_to_vector, vector_to_grasp
 from sculpt_msgs_py.point_cloud2 import checked_xyz
 from sculpt_msgs_py.runtime import run_node
 
 from .registry import make_predictor
+from .synthetic import synthetic_clouds
 
 
 class RequestError(ValueError):
     pass
 
 
-def validate_cloud(msg, what: str, min_points: int, max_points: int) -> np.ndarray:
+def validate_cloud(msg, what: str, min_points: int, max_points: int,
+                   max_coordinate: float) -> np.ndarray:
     try:
-        return checked_xyz(msg, what, min_points, max_points)
+        xyz = checked_xyz(msg, what, min_points, max_points)
     except ValueError as exc:
         raise RequestError(str(exc)) from None
+    far = float(np.abs(xyz).max())
+    if far > max_coordinate:
+        raise RequestError(f"{what} has a point {far:.3g} m from the base frame's origin, "
+                           f"more than max_coordinate={max_coordinate} m")
+    return xyz
 
 
 class PolicyServer(Node):
@@ -44,7 +57,11 @@ class PolicyServer(Node):
         self.default = p("default_policy", "").value
         self.min_points = p("min_points", 64).value
         self.max_points = p("max_points", 200_000).value
-        self.base_frame = p("base_frame", "").value
+        cell = load_cell(p("cell_config", "cell.yaml").value)
+        # "" = the cell config's base frame; "*" accepts any frame (state and goal must agree).
+        self.base_frame = p("base_frame", "").value or cell.base_frame
+        self.max_coordinate = p("max_coordinate", 10.0).value
+        self.workspace = cell.workspace
         device = p("device", "cpu").value
         threads = p("torch_threads", 1).value
         warmup = p("warmup", True).value
@@ -52,6 +69,8 @@ class PolicyServer(Node):
         if self.min_points < 1 or self.max_points < self.min_points:
             raise ValueError("parameters min_points/max_points: need 1 <= min_points <= "
                              "max_points")
+        if not self.max_coordinate > 0:
+            raise ValueError(f"parameter max_coordinate must be > 0, got {self.max_coordinate}")
         import torch
         torch.set_num_threads(max(1, threads))
         self.predictors = {}
@@ -59,7 +78,7 @@ class PolicyServer(Node):
             name, sep, target = spec.partition("=")
             if not sep or not name:
                 raise ValueError(f"parameter policies: entry {spec!r} is not name=spec")
-            self.predictors[name] = make_predictor(target, device=device)
+            self.predictors[name] = make_predictor(target, device=device, cell=cell)
         if not self.predictors:
             raise ValueError("parameter policies is empty")
         if self.default and self.default not in self.predictors:
@@ -67,34 +86,41 @@ class PolicyServer(Node):
                              f"{sorted(self.predictors)}")
         self.default = self.default or next(iter(self.predictors))
         if warmup:
-            self._warm_up()
+            self._warm_up(cell)
         self.markers = self.create_publisher(MarkerArray, "/sculpt/planned_grasps", 1)
         self._lock = threading.Lock()
         self.create_service(PredictGrasps, service, self.predict,
                             callback_group=MutuallyExclusiveCallbackGroup())
+        points = {n: self.policy_points(n) or "all" for n in self.predictors}
         self.get_logger().info(f"serving {sorted(self.predictors)} (default {self.default}) "
-                               f"on {service}")
+                               f"on {service}; points sampled per cloud: {points}")
 
-    def _warm_up(self):
-        rng = np.random.default_rng(0)
-        cloud = (rng.normal(0, 0.02, (2048, 3)) + [0.6, 0.0, 0.12]).astype(np.float32)
+    def policy_points(self, name: str) -> int:
+        """How many points the policy samples from each cloud (0: it uses all of them)."""
+        return int(getattr(self.predictors[name], "num_points", None) or 0)
+
+    def _warm_up(self, cell):
+        state, goal = synthetic_clouds(0, cell)
         for name, predictor in self.predictors.items():
-            t = predictor.predict(cloud, cloud, None, seed=1).inference_time
+            t = predictor.predict(state, goal, None, seed=1).inference_time
             self.get_logger().info(f"warmed up {name}: {t * 1000:.0f} ms")
 
     def predict(self, request, response):
+        name = request.policy or self.default
         try:
-            name = request.policy or self.default
             if name not in self.predictors:
                 raise RequestError(f"unknown policy {name!r}; serving {sorted(self.predictors)}")
-            state = validate_cloud(request.state, "state", self.min_points, self.max_points)
-            goal = validate_cloud(request.goal, "goal", self.min_points, self.max_points)
+            response.policy_points = self.policy_points(name)
+            state = validate_cloud(request.state, "state", self.min_points, self.max_points,
+                                   self.max_coordinate)
+            goal = validate_cloud(request.goal, "goal", self.min_points, self.max_points,
+                                  self.max_coordinate)
             frames = {request.state.header.frame_id, request.goal.header.frame_id}
             if len(frames) != 1 or "" in frames:
                 raise RequestError(f"state and goal must share one frame id, got "
                                    f"'{request.state.header.frame_id}' and "
                                    f"'{request.goal.header.frame_id}'")
-            if self.base_frame and frames != {self.base_frame}:
+            if self.base_frame != "*" and frames != {self.base_frame}:
                 raise RequestError(f"clouds must be in '{self.base_frame}', got {frames.pop()}")
             previous = None
             if request.has_previous:
@@ -104,20 +130,26 @@ class PolicyServer(Node):
             with self._lock:
                 pred = self.predictors[name].predict(state, goal, previous,
                                                      seed=int(request.seed))
+            # Whatever the model produced: only grasps the driver would execute go out.
+            try:
+                grasps = [self.workspace.check_grasp(g) for g in pred.grasps]
+            except GraspRejected as exc:
+                raise RequestError(f"{name} predicted a grasp the cell refuses: {exc}") from None
+            response.grasps = [vector_to_grasp(g) for g in grasps]
         except RequestError as exc:
             response.success, response.message = False, str(exc)
             self.get_logger().warning(f"rejected request: {exc}", throttle_duration_sec=2.0)
             return response
         except Exception as exc:       # a failing model must not take the server down
             response.success, response.message = False, f"prediction failed: {exc}"
+            response.grasps = []
             self.get_logger().error(response.message)
             return response
         response.success = True
-        response.message = f"{name}: {len(pred.grasps)} grasps" + (", done" if pred.done else "")
-        response.grasps = [vector_to_grasp(g) for g in pred.grasps]
-        response.done = pred.done
+        response.message = f"{name}: {len(grasps)} grasps" + (", done" if pred.done else "")
+        response.done = bool(pred.done)
         response.inference_time = float(pred.inference_time)
-        self.markers.publish(self._markers(pred.grasps, request.state.header))
+        self.markers.publish(self._markers(grasps, request.state.header))
         return response
 
     def _markers(self, grasps, header) -> MarkerArray:

@@ -22,15 +22,15 @@ import torch
 import yaml
 from tqdm import tqdm
 
+from sculpt_msgs_py.cell_config import load_cell
 from sculpt_msgs_py.paths import config_path
 
 from .checkpoint import load_training_state, save_checkpoint
-from .data import DemoDataset, all_action_rows
-from .dataset import read_demos
+from .demo_files import SHAPE_DIRS, read_demos
+from .models import build_policy
 from .normalizer import MinMaxNormalizer
-from .policy import PolicyConfig, build_policy
-
-SHAPE_DIRS = {"x": "X", "line": "Line", "cone": "Cone"}
+from .policy_config import PolicyConfig
+from .training_samples import DemoDataset, all_action_rows
 
 
 def load_config(path, overrides=()) -> dict:
@@ -46,11 +46,6 @@ def load_config(path, overrides=()) -> dict:
             node = node.setdefault(p, {})
         node[parts[-1]] = yaml.safe_load(value)
     return cfg
-
-
-def stage_centre_xy() -> np.ndarray:
-    with open(config_path("cell.yaml")) as f:
-        return np.asarray(yaml.safe_load(f)["stage"]["centre"], np.float64)
 
 
 class EMA:
@@ -108,7 +103,7 @@ def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=Tr
     val_demos = [d for d in demos if d.split == "Test"]
     if not train_demos:
         raise ValueError(f"no Train demonstrations in {data_dir} for shapes {shapes}")
-    centre = stage_centre_xy()
+    centre = load_cell().stage.centre_xy     # rotation augmentation about the stage axis
     out_dir = Path(out_dir)
     state = load_training_state(out_dir) if resume else None
     if state is not None:

@@ -14,23 +14,28 @@ import math
 import time
 
 import numpy as np
-import torch
+
+from sculpt_msgs_py.cell_config import load_cell
+from sculpt_msgs_py.conventions import wrap_yaw
 
 from .checkpoint import load_checkpoint
-from .data import rotate_about, rotate_actions
-from .dataset import read_demos
-from .inference import Prediction, resample
-from .policy import normalise_clouds
+from .conditioning import embed_clouds
+from .demo_files import read_demos
+from .prediction import Prediction
+from .training_samples import rotate_about, rotate_actions
 
 ROTATION_STEP_DEG = 15
 
 
 class VINNPolicy:
     def __init__(self, checkpoint, data_dir, k: int = 3, temperature: float = 1.0,
-                 centre_xy=(0.6, 0.0), shapes=None, batch: int = 64):
+                 centre_xy=None, shapes=None, batch: int = 64):
         self.name = "vinn"
         policy, _ = load_checkpoint(checkpoint)
         self.encoder, self.cfg = policy.encoder.eval(), policy.cfg
+        self.num_points = self.cfg.num_points
+        if centre_xy is None:       # rotations about the stage axis, as in training
+            centre_xy = load_cell().stage.centre
         self.k, self.temperature = k, temperature
         self.rng = np.random.default_rng(0)
         keys, actions = [], []
@@ -49,15 +54,9 @@ class VINNPolicy:
         self.keys = np.concatenate(keys)
         self.actions = np.array(actions)      # NaN rows: "stop"
 
-    @torch.no_grad()
     def _embed(self, states, goals) -> np.ndarray:
-        n = self.cfg.num_points
-        s = torch.from_numpy(np.stack([resample(x, n, self.rng) for x in states]))
-        g = torch.from_numpy(np.stack([resample(x, n, self.rng) for x in goals]))
-        s, g = normalise_clouds(s, g, self.cfg.cloud_scale)
-        z = self.encoder(torch.cat([s, g], 0))
-        zs, zg = z.chunk(2, 0)
-        return torch.cat([zs, zg], -1).numpy()
+        zs, zg = embed_clouds(self.encoder, self.cfg, states, goals, self.rng)
+        return np.concatenate([zs, zg], -1)
 
     def predict(self, state, goal, previous=None, seed: int = 0) -> Prediction:
         t0 = time.perf_counter()
@@ -73,7 +72,7 @@ class VINNPolicy:
         acts, ww = self.actions[idx[~stop]], w[~stop] / w[~stop].sum()
         mean = (acts * ww[:, None]).sum(0)
         # Yaw: circular mean of the doubled angle (half-turn symmetric gripper).
-        mean[3] = 0.5 * math.atan2((ww * np.sin(2 * acts[:, 3])).sum(),
-                                   (ww * np.cos(2 * acts[:, 3])).sum())
+        mean[3] = wrap_yaw(0.5 * math.atan2((ww * np.sin(2 * acts[:, 3])).sum(),
+                                            (ww * np.cos(2 * acts[:, 3])).sum()))
         return Prediction(mean[None], False, np.append(mean, -1.0)[None],
                           time.perf_counter() - t0)

@@ -4,17 +4,28 @@ policy says done, ``max_grasps``, or the Chamfer distance to the goal is under a
 The node (sculpt_loop) passes ROS clients as the three callables; evaluation passes the
 simulated cell directly. Each capture asks for a cloud taken *after* the last grasp ended
 (the gripper occludes the clay during a grasp), and the previous executed grasp is fed back
-to the policy (the reference code never updates it).
+to the policy (the reference code never updates it). Clouds travel as ``Observation``s: the
+points, plus whatever the caller carries with them (the node: the PointCloud2 it received, so
+a state goes to the policy without being encoded again, and the goal is encoded once).
 """
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
 from sculpt_policy.metrics import all_metrics, chamfer
+from sculpt_policy.prediction import Prediction
+
+
+@dataclass
+class Observation:
+    """A cloud: (N, 3) points in the base frame, and the message it came in (or None)."""
+
+    xyz: np.ndarray
+    message: Any = None
 
 
 class LoopAborted(RuntimeError):
@@ -51,33 +62,39 @@ class LoopResult:
     stop_reason: str = ""
 
 
-def sculpt(goal: np.ndarray, capture: Callable, predict: Callable, execute: Callable,
+def sculpt(goal, capture: Callable, predict: Callable, execute: Callable,
            settings: LoopSettings, on_grasp: Callable | None = None,
            cancelled: Callable[[], bool] = lambda: False, with_emd: bool = True,
            confirm_policy: Callable[[], None] | None = None) -> LoopResult:
-    """capture(not_before_ns) -> (N, 3); predict(state, goal, previous) -> Prediction;
-    execute(grasp) -> end time (ns, the clock capture compares with).
+    """capture(not_before_ns) -> Observation (or (N, 3) points); predict(state, goal,
+    previous) -> Prediction, state and goal as Observations; execute(grasp) -> end time (ns,
+    the clock capture compares with). ``goal``: an Observation or (N, 3) points.
 
     ``confirm_policy()`` runs before each queued grasp of a chunk (all but the first) and
     raises LoopAborted when the policy that predicted the chunk is gone: a chunk is a plan for
     states its policy expected, and nothing it predicted runs once it cannot be asked again.
     """
     result = LoopResult()
+    goal = _observation(goal)
     try:
         return _run(result, goal, capture, predict, execute, settings, on_grasp, cancelled,
                     with_emd, confirm_policy)
     except LoopAborted as exc:
         if result.final_state is not None:
-            result.metrics = all_metrics(result.final_state, goal, with_emd=with_emd)
+            result.metrics = all_metrics(result.final_state, goal.xyz, with_emd=with_emd)
         exc.partial = result
         raise
 
 
+def _observation(cloud) -> Observation:
+    return cloud if isinstance(cloud, Observation) else Observation(np.asarray(cloud))
+
+
 def _run(result, goal, capture, predict, execute, settings, on_grasp, cancelled, with_emd,
          confirm_policy):
-    state = capture(0)
-    result.final_state = state
-    result.initial_state = state
+    state = _observation(capture(0))
+    result.final_state = state.xyz
+    result.initial_state = state.xyz
     previous = None
     last_end = 0
     empty = 0
@@ -85,13 +102,13 @@ def _run(result, goal, capture, predict, execute, settings, on_grasp, cancelled,
         if len(result.grasps) >= settings.max_grasps:
             result.stop_reason = f"max_grasps ({settings.max_grasps})"
             break
-        if settings.cd_threshold > 0 and chamfer(state, goal) < settings.cd_threshold:
+        if settings.cd_threshold > 0 and chamfer(state.xyz, goal.xyz) < settings.cd_threshold:
             result.stop_reason = f"chamfer below {settings.cd_threshold}"
             break
         if cancelled():
             result.stop_reason = "canceled"
             break
-        pred = predict(state, goal, previous)
+        pred: Prediction = predict(state, goal, previous)
         chunk = pred.grasps if not settings.replan_each_grasp else pred.grasps[:1]
         if len(chunk) == 0:
             if pred.done:
@@ -111,16 +128,16 @@ def _run(result, goal, capture, predict, execute, settings, on_grasp, cancelled,
             t0 = time.monotonic()
             last_end = execute(np.asarray(grasp, dtype=np.float64))
             previous = np.asarray(grasp, dtype=np.float64)
-            state = capture(last_end)
-            result.final_state = state
-            record = GraspRecord(len(result.grasps) + 1, previous, chamfer(state, goal),
-                                 float(pred.inference_time), time.monotonic() - t0, state)
+            state = _observation(capture(last_end))
+            result.final_state = state.xyz
+            record = GraspRecord(len(result.grasps) + 1, previous, chamfer(state.xyz, goal.xyz),
+                                 float(pred.inference_time), time.monotonic() - t0, state.xyz)
             result.grasps.append(record)
             if on_grasp is not None:
                 on_grasp(record)
         if pred.done and len(chunk) == len(pred.grasps):
             result.stop_reason = "policy done"
             break
-    result.final_state = state
-    result.metrics = all_metrics(state, goal, with_emd=with_emd)
+    result.final_state = state.xyz
+    result.metrics = all_metrics(state.xyz, goal.xyz, with_emd=with_emd)
     return result

@@ -1,6 +1,8 @@
 """sculpt_loop: sculpt_msgs/action/Sculpt on /sculpt/sculpt.
 
-Goal: a cloud, or ``goal_name`` from config/goals/. Loop (sculpt_robot.loop): CaptureCloud
+Thin ROS wiring over sculpt_robot.loop (the loop), sculpt_robot.recorder (episodes) and
+sculpt_msgs_py.goals (goal lookup). Goal: a cloud, or ``goal_name`` from config/goals/.
+Loop: CaptureCloud
 with not_before = end of the last grasp -> PredictGrasps with the previous executed grasp ->
 ExecuteGrasp for the chunk (or only its first grasp: ``replan_each_grasp``) -> until the policy
 says done, max_grasps, or ``cd_threshold``. Feedback after every grasp with the Chamfer
@@ -14,17 +16,16 @@ Every wait has a timeout (parameters); a grasp whose driver sends neither feedba
 for ``execute_stall_timeout`` (driver died) aborts the episode. Before each queued grasp of a
 chunk the policy server is pinged (``policy_ping_timeout``): a chunk whose policy is gone is
 not executed. At start-up, episodes in ``record_dir`` left unfinished by a killed recorder
-are repaired (sculpt_robot.bag.repair_episode).
+are repaired (sculpt_robot.bag.repair_episode). The fused cloud of a capture goes to the
+policy as received (no decode/encode round trip) and the goal is encoded once per episode.
+Starting the node loads no model (no torch): policies live in policy_server.
 """
 from __future__ import annotations
 
 import threading
 import time
-from datetime import datetime
-from pathlib import Path
 
 import numpy as np
-import yaml
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
@@ -33,18 +34,17 @@ from sensor_msgs.msg import PointCloud2
 from sculpt_msgs.action import ExecuteGrasp, Sculpt
 from sculpt_msgs.srv import CaptureCloud, PredictGrasps
 
+from sculpt_msgs_py.cell_config import load_cell
+from sculpt_msgs_py.goals import goals_dir, load_goal
 from sculpt_msgs_py.grasp import grasp_to_vector, vector_to_grasp
-from sculpt_msgs_py.paths import config_dir, config_path
 from sculpt_msgs_py.point_cloud2 import (arrays_to_cloud, checked_xyz, cloud_size,
                                          cloud_to_arrays, ns_to_stamp)
-from sculpt_msgs_py.runtime import (DISCOVERY_SETTLE_S, make_action_client, run_node,
+from sculpt_msgs_py.runtime import (DISCOVERY_SETTLE_S, LATCHED, make_action_client, run_node,
                                     wait_future, wait_until_ready)
-from sculpt_perception.cloud_fusion_node import LATCHED
-from sculpt_policy.inference import Prediction
+from sculpt_policy.prediction import Prediction
 
-from .bag import (FUSED_TOPIC, GOAL_TOPIC, GRASP_TOPIC, EpisodeWriter, is_finished,
-                  repair_episode)
-from .loop import LoopAborted, LoopSettings, sculpt
+from .loop import LoopAborted, LoopSettings, Observation, sculpt
+from .recorder import EpisodeRecorder
 
 
 def wait(future, timeout: float, what: str):
@@ -74,20 +74,19 @@ class SculptLoopNode(Node):
                                  f"{self.get_parameter(name).value!r}")
         if self.settings.max_grasps < 1:
             raise ValueError(f"parameter max_grasps must be >= 1, got {self.settings.max_grasps}")
-        self.goals_dir = Path(p("goals_dir", str(config_dir() / "goals")).value)
+        self.goals_dir = p("goals_dir", str(goals_dir())).value
         self.record_dir = p("record_dir", "").value
+        self.seed = p("seed", 0).value          # 0: random sampling; else seed*1000 + step
         self.compute_emd = p("compute_emd", True).value
         self.min_goal_points = p("min_goal_points", 64).value
         self.max_goal_points = p("max_goal_points", 200_000).value
         if not 1 <= self.min_goal_points <= self.max_goal_points:
             raise ValueError("parameters min_goal_points/max_goal_points: need 1 <= "
                              "min_goal_points <= max_goal_points")
-        cell_file = p("cell_config", "cell.yaml").value
-        with open(config_path(cell_file)) as f:
-            self.cell = yaml.safe_load(f)
-        self.base_frame = self.cell["base_frame"]
-        if self.record_dir:
-            self._repair_unfinished(Path(self.record_dir))
+        cell = load_cell(p("cell_config", "cell.yaml").value)
+        self.base_frame = cell.base_frame
+        self.recorder = EpisodeRecorder(self.record_dir, self.get_logger().warning) \
+            if self.record_dir else None
         clients = ReentrantCallbackGroup()
         self.capture_client = self.create_client(CaptureCloud, "/sculpt/capture",
                                                  callback_group=clients)
@@ -97,37 +96,23 @@ class SculptLoopNode(Node):
                                                  callback_group=clients)
         self.state_pub = self.create_publisher(PointCloud2, "/sculpt/loop/state", LATCHED)
         self.busy = threading.Lock()
-        self.writer: EpisodeWriter | None = None
         self.policy = ""
+        self.predictions = 0
         self.episode = None          # the running Sculpt goal handle
         self.episode_start_ns = 0
         self._driver_gids = None     # status publishers of the driver(s) seen last grasp
         self.latest_camera: dict[str, PointCloud2] = {}
-        if self.record_dir:
+        if self.recorder is not None:
             group = MutuallyExclusiveCallbackGroup()
-            for cam in self.cell["cameras"]:
+            for cam in cell.cameras:
                 self.create_subscription(
-                    PointCloud2, cam["topic"],
-                    lambda m, t=cam["topic"]: self.latest_camera.__setitem__(t, m),
+                    PointCloud2, cam.topic,
+                    lambda m, t=cam.topic: self.latest_camera.__setitem__(t, m),
                     qos_profile_sensor_data, callback_group=group)
         self.server = ActionServer(self, Sculpt, "/sculpt/sculpt", self.execute,
                                    goal_callback=self.on_goal, cancel_callback=lambda _:
                                    CancelResponse.ACCEPT, callback_group=ReentrantCallbackGroup())
         self.get_logger().info("sculpt loop on /sculpt/sculpt")
-
-    def _repair_unfinished(self, record_dir: Path) -> None:
-        if not record_dir.is_dir():
-            return
-        for path in sorted(record_dir.iterdir()):
-            if path.is_dir() and not path.name.endswith(".unfinished") \
-                    and not is_finished(path) and any(path.glob("*.mcap")):
-                try:
-                    kept = repair_episode(path)
-                    self.get_logger().warning(f"repaired unfinished episode {path} "
-                                              f"({kept} messages; original kept as "
-                                              f"{path.name}.unfinished)")
-                except Exception as exc:
-                    self.get_logger().error(f"could not repair episode {path}: {exc}")
 
     def on_goal(self, request):
         if self.busy.locked():
@@ -135,23 +120,24 @@ class SculptLoopNode(Node):
             return GoalResponse.REJECT
         return GoalResponse.ACCEPT
 
-    def resolve_goal(self, request) -> np.ndarray:
+    def resolve_goal(self, request) -> Observation:
+        """The goal cloud of the request, or the named goal; encoded once for the episode."""
         if cloud_size(request.goal) > 0 or request.goal.data:
             try:
-                return checked_xyz(request.goal, "goal cloud", self.min_goal_points,
-                                   self.max_goal_points, self.base_frame)
+                xyz = checked_xyz(request.goal, "goal cloud", self.min_goal_points,
+                                  self.max_goal_points, self.base_frame)
             except ValueError as exc:
                 raise LoopAborted(str(exc)) from None
-        name = request.goal_name.strip().lower()
-        path = self.goals_dir / f"{name}.npy"
-        if not name or not path.is_file():
-            known = sorted(p.stem for p in self.goals_dir.glob("*.npy"))
-            raise LoopAborted(f"no goal cloud and unknown goal_name {request.goal_name!r} "
-                              f"(known: {known})")
-        return np.load(path).astype(np.float32)
+            return Observation(xyz, request.goal)
+        try:
+            xyz = load_goal(request.goal_name, self.goals_dir)
+        except (KeyError, ValueError) as exc:
+            raise LoopAborted(f"no goal cloud and {exc.args[0]}") from None
+        return Observation(xyz, arrays_to_cloud(xyz, self.base_frame,
+                                                self.get_clock().now().nanoseconds))
 
     # --- the three steps, over ROS -------------------------------------------------------
-    def capture(self, not_before_ns: int) -> np.ndarray:
+    def capture(self, not_before_ns: int) -> Observation:
         if not wait_until_ready(self.capture_client, self.server_wait):
             raise LoopAborted("capture service /sculpt/capture is not available")
         # The first state too must be taken after the goal arrived (never a stale cloud).
@@ -162,20 +148,19 @@ class SculptLoopNode(Node):
         if not resp.success:
             raise LoopAborted(f"capture failed: {resp.message}")
         self.state_pub.publish(resp.cloud)
-        if self.writer is not None:
-            stamp = self.get_clock().now().nanoseconds
-            for topic, msg in self.latest_camera.items():
-                self.writer.write(topic, msg, stamp)
-            self.writer.write(FUSED_TOPIC, resp.cloud, stamp)
-        return cloud_to_arrays(resp.cloud, with_rgb=False).xyz
+        if self.recorder is not None:
+            self.recorder.state(dict(self.latest_camera), resp.cloud,
+                                self.get_clock().now().nanoseconds)
+        return Observation(cloud_to_arrays(resp.cloud, with_rgb=False).xyz, resp.cloud)
 
-    def predict(self, state, goal, previous) -> Prediction:
+    def predict(self, state: Observation, goal: Observation, previous) -> Prediction:
         if not wait_until_ready(self.predict_client, self.server_wait):
             raise LoopAborted("policy service /sculpt/predict_grasps is not available")
-        req = PredictGrasps.Request(policy=self.policy, seed=0,
-                                    has_previous=previous is not None)
-        req.state = arrays_to_cloud(state, self.base_frame, self.get_clock().now().nanoseconds)
-        req.goal = arrays_to_cloud(goal, self.base_frame, self.get_clock().now().nanoseconds)
+        self.predictions += 1
+        seed = self.seed * 1000 + self.predictions if self.seed else 0
+        req = PredictGrasps.Request(policy=self.policy, seed=seed,
+                                    has_previous=previous is not None,
+                                    state=self._message(state), goal=self._message(goal))
         if previous is not None:
             req.previous = vector_to_grasp(previous)
         resp = wait(self.predict_client.call_async(req), self.predict_timeout, "prediction")
@@ -183,6 +168,12 @@ class SculptLoopNode(Node):
             raise LoopAborted(f"prediction failed: {resp.message}")
         grasps = np.array([grasp_to_vector(g) for g in resp.grasps]).reshape(-1, 5)
         return Prediction(grasps, resp.done, np.zeros((0, 6)), resp.inference_time)
+
+    def _message(self, cloud: Observation):
+        if cloud.message is None:
+            cloud.message = arrays_to_cloud(cloud.xyz, self.base_frame,
+                                            self.get_clock().now().nanoseconds)
+        return cloud.message
 
     def _driver_ready(self) -> bool:
         """Ready, and settled when the driver is new (restarted): a stale entry of a killed
@@ -212,8 +203,8 @@ class SculptLoopNode(Node):
         if not result.success:
             raise LoopAborted(f"grasp failed: {result.message}")
         end = self.get_clock().now().nanoseconds
-        if self.writer is not None:
-            self.writer.write(GRASP_TOPIC, vector_to_grasp(grasp), end)
+        if self.recorder is not None:
+            self.recorder.grasp(vector_to_grasp(grasp), end)
         return end
 
     def _wait_result(self, handle, last_sign):
@@ -251,7 +242,7 @@ class SculptLoopNode(Node):
     def execute(self, goal_handle):
         result = Sculpt.Result()
         with self.busy:
-            self.writer = None
+            self.predictions = 0
             self.episode = goal_handle
             self.episode_start_ns = self.get_clock().now().nanoseconds
             try:
@@ -260,13 +251,9 @@ class SculptLoopNode(Node):
                 settings = LoopSettings(**{**self.settings.__dict__})
                 if goal_handle.request.max_grasps > 0:
                     settings.max_grasps = int(goal_handle.request.max_grasps)
-                if self.record_dir:
-                    name = goal_handle.request.goal_name or "goal"
-                    path = Path(self.record_dir) / \
-                        f"{name}_{datetime.now().strftime('%Y%m%d_%H%M%S')}"
-                    self.writer = EpisodeWriter(path)
-                    self.writer.write(GOAL_TOPIC, arrays_to_cloud(goal, self.base_frame, 0),
-                                      self.get_clock().now().nanoseconds)
+                if self.recorder is not None:
+                    self.recorder.start(goal_handle.request.goal_name, goal.message,
+                                        self.get_clock().now().nanoseconds)
 
                 def feedback(rec):
                     goal_handle.publish_feedback(Sculpt.Feedback(
@@ -294,9 +281,8 @@ class SculptLoopNode(Node):
                 return result
             finally:
                 self.episode = None
-                if self.writer is not None:
-                    self.writer.close()
-                    self.writer = None
+                if self.recorder is not None:
+                    self.recorder.close()
             result.grasps_executed = len(out.grasps)
             result.chamfer = out.metrics["chamfer"]
             result.emd = out.metrics.get("emd", float("nan"))

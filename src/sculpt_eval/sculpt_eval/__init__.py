@@ -1,0 +1,1 @@
+"""Evaluation of policies in the simulated cell, the demo and the soak test."""

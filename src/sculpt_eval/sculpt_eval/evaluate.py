@@ -1,0 +1,239 @@
+"""sculpt-eval: closed-loop evaluation in the simulated cell, tables like the paper's I/II.
+
+    sculpt-eval --data DATA --out out/eval [--shapes x line cone] [--runs 5]
+        [--policy NAME=SPEC ...] [--max-grasps 12] [--observation cameras|truth] [--ros]
+
+Each policy (spec as for policy_server: a checkpoint dir, heuristic[:mode], vinn:ckpt:data;
+``{shape}`` in a spec is replaced by the shape, for single-goal policies) sculpts each shape
+from a fresh block N times (seeds recorded) through the loop library (sculpt_robot.loop; the
+same loop the ROS node runs), or with ``--ros`` through the whole ROS graph (bringup_sim:
+cameras -> cloud_fusion -> policy_server -> gripper_driver, sculpt_loop's action; slower).
+Without --policy: the five policies of the paper's tables (DEFAULT_POLICIES). The demonstrations themselves are scored
+as the "demo" row, and the noise floor (two samplings of one surface) is reported.
+Outputs in --out: results.json (every run; the command resumes from it), tables.md,
+final_shapes.png (final clouds per policy next to the goal), tsne.png (encoder embeddings
+of demonstration states coloured by state index, the paper's Fig. 4).
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from sculpt_msgs_py.cell_config import GraspRejected
+from sculpt_msgs_py.goals import load_goal
+from sculpt_policy.demo_files import SHAPE_DIRS, read_demos
+from sculpt_policy.metrics import all_metrics
+from sculpt_policy.registry import make_predictor, resolve_model_path
+from sculpt_robot import loop
+from sculpt_sim.expert import demonstration
+from sculpt_sim.simulated_cell import SimulatedCell
+
+DEFAULT_POLICIES = {"diffusion (S)": "models/single_{shape}", "diffusion (M)": "models/compact",
+                    "ACT (M)": "models/act_compact", "VINN": "vinn:models/compact:{data}",
+                    "heuristic": "heuristic:radial"}
+
+
+def resolve_spec(spec: str, shape: str, data: Path) -> str:
+    return spec.replace("{shape}", shape).replace("{data}", str(data))
+
+
+def run_episode(sim, predictor, goal, seed, max_grasps, observation):
+    """One closed-loop episode in the simulated cell; returns a JSON-able record."""
+    sim.reset(seed)
+    clock = {"t": 0}
+    workspace = sim.cell.workspace
+
+    def capture(_not_before):
+        return sim.observe(mode=observation)
+
+    def execute(grasp):
+        try:                        # what the driver would refuse, refused here too
+            workspace.check_grasp(grasp)
+        except GraspRejected as exc:
+            raise loop.LoopAborted(f"grasp failed: rejected: {exc}") from None
+        sim.grasp(grasp)
+        clock["t"] += 1
+        return clock["t"]
+
+    times = []
+
+    def predict(state, goal_, previous):
+        p = predictor.predict(state.xyz, goal_.xyz, previous, seed=seed * 1000 + len(times) + 1)
+        times.append(p.inference_time)
+        return p
+
+    try:
+        out = loop.sculpt(goal, capture, predict, execute,
+                          loop.LoopSettings(max_grasps=max_grasps))
+        failed = False
+    except loop.LoopAborted as exc:          # scored where it stopped, and counted as failed
+        out, failed = exc.partial, True
+        out.stop_reason = f"aborted: {exc}"
+    return {"seed": seed, "grasps": [r.grasp.tolist() for r in out.grasps],
+            "n_grasps": len(out.grasps), "stop_reason": out.stop_reason, "failed": failed,
+            "inference_time": float(np.mean(times)) if times else 0.0,
+            "final_state": np.round(out.final_state, 5).tolist(), **out.metrics}
+
+
+def summarise(runs) -> dict:
+    keys = ("chamfer", "emd", "hausdorff", "n_grasps", "inference_time")
+    out = {k: (float(np.mean([r[k] for r in runs])), float(np.std([r[k] for r in runs])))
+           for k in keys}
+    out["runs"], out["failed"] = len(runs), sum(bool(r.get("failed")) for r in runs)
+    return out
+
+
+def markdown_tables(summary: dict, noise: dict) -> str:
+    lines = []
+    for shape, rows in summary.items():
+        lines += [f"### {SHAPE_DIRS[shape]}", "",
+                  "| policy | CD | EMD | Hausdorff | # grasps | inference (s) | runs (failed) |",
+                  "| --- | --- | --- | --- | --- | --- | --- |"]
+        for name, s in rows.items():
+            lines.append(f"| {name} | {s['chamfer'][0]:.4f} ± {s['chamfer'][1]:.4f} | "
+                         f"{s['emd'][0]:.4f} ± {s['emd'][1]:.4f} | "
+                         f"{s['hausdorff'][0]:.4f} ± {s['hausdorff'][1]:.4f} | "
+                         f"{s['n_grasps'][0]:.1f} ± {s['n_grasps'][1]:.1f} | "
+                         f"{s['inference_time'][0]:.3f} ± {s['inference_time'][1]:.3f} | "
+                         f"{s['runs']} ({s['failed']}) |")
+        n = noise[shape]
+        lines += ["", f"Noise floor (two samplings of the goal surface): CD {n['chamfer']:.4f},"
+                  f" EMD {n['emd']:.4f}, Hausdorff {n['hausdorff']:.4f} (m).", ""]
+    return "\n".join(lines)
+
+
+def final_shapes_png(results, goals, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    shapes = list(results)
+    policies = sorted({p for s in shapes for p in results[s]})
+    fig, axes = plt.subplots(len(shapes), len(policies) + 1,
+                             figsize=(2.2 * (len(policies) + 1), 2.2 * len(shapes)),
+                             squeeze=False)
+    for i, shape in enumerate(shapes):
+        clouds = [("goal", goals[shape])] + [
+            (p, np.array(results[shape][p][0]["final_state"]) if results[shape].get(p)
+             else None) for p in policies]
+        for j, (name, c) in enumerate(clouds):
+            ax = axes[i][j]
+            ax.set_axis_off()
+            if c is None:
+                continue
+            ax.scatter(c[:, 0], c[:, 1], c=c[:, 2], s=0.5, cmap="viridis")
+            ax.set_aspect("equal")
+            ax.set_title(f"{shape}: {name}", fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def tsne_png(checkpoint, demos, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from sklearn.manifold import TSNE
+
+    from sculpt_policy.checkpoint import load_checkpoint
+    from sculpt_policy.conditioning import embed_clouds
+    policy, _ = load_checkpoint(checkpoint)
+    rng = np.random.default_rng(0)
+    feats, index = [], []
+    for d in demos:
+        zs, _ = embed_clouds(policy.encoder, policy.cfg, list(d.states),
+                             [d.goal] * len(d.states), rng)
+        feats.append(zs)
+        index += list(range(len(d.states)))
+    feats = np.concatenate(feats)
+    emb = TSNE(perplexity=min(30, len(feats) - 1), random_state=0).fit_transform(feats)
+    fig, ax = plt.subplots(figsize=(4.5, 4))
+    sc = ax.scatter(emb[:, 0], emb[:, 1], c=index, cmap="viridis", s=12)
+    fig.colorbar(sc, label="state index")
+    ax.set_title("PointBERT embeddings of demo states")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description="Closed-loop evaluation in the simulated cell.")
+    parser.add_argument("--data", type=Path, required=True, help="demonstrations (for 'demo')")
+    parser.add_argument("--out", type=Path, default=Path("out/eval"))
+    parser.add_argument("--shapes", nargs="+", default=list(SHAPE_DIRS))
+    parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--policy", action="append", default=[], metavar="NAME=SPEC")
+    parser.add_argument("--max-grasps", type=int, default=12)
+    parser.add_argument("--observation", choices=("cameras", "truth"), default="cameras")
+    parser.add_argument("--tsne", default="models/compact", help="checkpoint for tsne.png")
+    parser.add_argument("--ros", action="store_true",
+                        help="run the episodes through the ROS graph (cameras observation)")
+    args = parser.parse_args(argv)
+    specs = dict(p.split("=", 1) for p in args.policy) or dict(DEFAULT_POLICIES)
+    args.out.mkdir(parents=True, exist_ok=True)
+    results_path = args.out / "results.json"
+    results = json.loads(results_path.read_text()) if results_path.exists() else {}
+    sim = SimulatedCell(seed=0)
+    goals = {s: load_goal(s) for s in args.shapes}
+    jobs = [(s, n, r) for s in args.shapes for n in specs for r in range(args.runs)]
+    todo = [j for j in jobs if len(results.get(j[0], {}).get(j[1], [])) <= j[2]]
+    resolved = {(s, n): resolve_spec(specs[n], s, args.data) for s, n, _ in todo}
+    if args.ros:
+        from .ros_episodes import RosEpisodes
+        server_names = {spec: f"p{i}" for i, spec in enumerate(sorted(set(resolved.values())))}
+        runner = RosEpisodes({v: k for k, v in server_names.items()}, args.out / "cell.log")
+    else:
+        runner = contextlib.nullcontext()
+    predictors = {}
+    with runner as ros:
+        for shape, name, run in tqdm(todo, desc="episodes", unit="episode"):
+            spec = resolved[(shape, name)]
+            if ros is not None:
+                record = ros.run(server_names[spec], shape, 1000 + run, args.max_grasps)
+            else:
+                if spec not in predictors:
+                    predictors[spec] = make_predictor(spec)
+                record = run_episode(sim, predictors[spec], goals[shape], 1000 + run,
+                                     args.max_grasps, args.observation)
+            results.setdefault(shape, {}).setdefault(name, []).append(record)
+            tmp = results_path.with_suffix(".tmp")
+            tmp.write_text(json.dumps(results))
+            tmp.replace(results_path)              # resumable: every episode is saved
+    demos = read_demos(args.data)
+    summary, noise = {}, {}
+    for shape in args.shapes:
+        rows = {n: summarise(results[shape][n][: args.runs]) for n in specs
+                if results.get(shape, {}).get(n)}
+        shape_demos = [d for d in demos if d.shape == SHAPE_DIRS[shape]]
+        demo_runs = [{**all_metrics(d.states[-1], goals[shape]), "n_grasps": len(d.actions),
+                      "inference_time": 0.0} for d in shape_demos]
+        if demo_runs:
+            rows["demo (expert)"] = summarise(demo_runs)
+        summary[shape] = rows
+        sim.reset(0)
+        for g in demonstration(shape, sim.cell.stage.centre, sim.cell.stage.top_z, None):
+            sim.grasp(g)
+        # The goal is this state seen once; a second look (other camera noise and sampling
+        # draws) measures how far apart two clouds of one surface are.
+        sim.rng = np.random.default_rng(12345)
+        noise[shape] = all_metrics(sim.observe(mode=args.observation), goals[shape])
+    (args.out / "tables.md").write_text(markdown_tables(summary, noise))
+    (args.out / "summary.json").write_text(json.dumps({"summary": summary, "noise": noise},
+                                                      indent=2))
+    final_shapes_png({s: results.get(s, {}) for s in args.shapes}, goals,
+                     args.out / "final_shapes.png")
+    try:
+        tsne_png(resolve_model_path(args.tsne), [d for d in demos if d.shape == SHAPE_DIRS["x"]],
+                 args.out / "tsne.png")
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"no t-SNE: {exc}")
+    print(markdown_tables(summary, noise))
+    print(f"wrote {args.out}/tables.md, results.json, final_shapes.png, tsne.png")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,72 @@
+"""The simulated cell's ROS graph as a command-line tool sees it (sculpt-demo, sculpt-eval --ros):
+bringup_sim in child processes, a background rclpy node that keeps the loop's latched states,
+and Sculpt goals sent through the loop's action."""
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sculpt_msgs_py.paths import config_dir
+from sculpt_msgs_py.point_cloud2 import cloud_to_arrays
+from sculpt_msgs_py.runtime import (BackgroundNode, make_action_client, wait_future,
+                                    wait_until_ready)
+
+from sculpt_robot.bringup import Bringup
+
+
+class SimGraph:
+    """cell = SimGraph(name, overrides, log); cell.start(...); cell.sculpt(...);
+    cell.close(). ``states`` collects every state the loop publishes (clear it per goal)."""
+
+    def __init__(self, name: str, overrides: dict | None, log_file, echo: bool = False,
+                 config: str = "bringup_sim.yaml"):
+        self.name = name
+        self.bringup = Bringup(config, overrides, log_file=log_file, echo=echo)
+        self.ros: BackgroundNode | None = None
+        self.states: list[np.ndarray] = []
+
+    @property
+    def node(self):
+        return self.ros.node
+
+    def start(self, timeout: float, log_path: Path) -> None:
+        """Start the nodes and wait until the Sculpt action is served."""
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import PointCloud2
+        from sculpt_msgs.action import Sculpt
+
+        os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE",
+                              str(config_dir() / "fastdds_large_data.xml"))
+        self.bringup.start()
+        self.ros = BackgroundNode(self.name)
+        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.node.create_subscription(
+            PointCloud2, "/sculpt/loop/state",
+            lambda m: self.states.append(cloud_to_arrays(m, False).xyz), qos)
+        self.Sculpt = Sculpt
+        self.sculpt_client = make_action_client(self.node, Sculpt, "/sculpt/sculpt")
+        deadline = time.monotonic() + timeout
+        while not wait_until_ready(self.sculpt_client, 1.0):
+            if self.bringup.dead() or time.monotonic() > deadline:
+                raise RuntimeError(f"the cell did not come up (dead: {self.bringup.dead()}); "
+                                   f"see {log_path}")
+
+    def sculpt(self, goal_name: str, max_grasps: int, policy: str, on_feedback,
+               timeout: float):
+        """Run one Sculpt goal to its end; the Sculpt result."""
+        goal = self.Sculpt.Goal(goal_name=goal_name, max_grasps=max_grasps, policy=policy)
+        handle = wait_future(self.sculpt_client.send_goal_async(
+            goal, feedback_callback=on_feedback), 60, "sculpt goal")
+        if not handle.accepted:
+            raise RuntimeError("the sculpt loop rejected the goal")
+        return wait_future(handle.get_result_async(), timeout, "sculpt result").result
+
+    def close(self) -> dict:
+        """Stop the node and the cell; the nodes' exit codes."""
+        if self.ros is not None:
+            self.ros.close()
+        return self.bringup.stop()

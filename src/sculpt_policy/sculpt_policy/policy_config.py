@@ -1,0 +1,44 @@
+"""The policy's configuration (architecture, sampler, the points it reads), as saved in
+every checkpoint's config.json. ``kind`` picks the model: the diffusion policy or ACT."""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+from .pointbert import EncoderConfig
+
+ACTION_DIM = 6      # x, y, z, yaw, width, stop flag
+
+
+@dataclass
+class PolicyConfig:
+    name: str = "paper"
+    encoder: EncoderConfig = field(default_factory=EncoderConfig)
+    num_points: int = 2048
+    horizon: int = 4
+    down_dims: list = field(default_factory=lambda: [256, 512, 1024])
+    kernel_size: int = 5
+    n_groups: int = 8
+    step_embed_dim: int = 256
+    train_steps: int = 100
+    sampler: str = "ddim"
+    inference_steps: int = 8
+    cloud_scale: float = 0.1
+    kind: str = "diffusion"          # diffusion | act (the ACT baseline, sculpt_policy.act)
+    act_dim: int = 128
+    act_layers: int = 2
+    act_heads: int = 4
+    act_latent: int = 32
+    act_kl_weight: float = 10.0
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "PolicyConfig":
+        d = dict(d)
+        enc = EncoderConfig(**d.pop("encoder", {}))
+        known = set(cls.__dataclass_fields__)
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"unknown policy config keys: {sorted(unknown)}")
+        return cls(encoder=enc, **d)
+
+    def to_dict(self) -> dict:
+        return asdict(self)

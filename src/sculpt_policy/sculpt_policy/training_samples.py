@@ -1,0 +1,94 @@
+"""Training samples from demonstrations, with the paper's rotation augmentation.
+
+A sample: (state_j, goal, previous action a_{j-1} (or none), chunk a_j .. a_{j+H-1}), at a
+random start step j, rotated by a random whole degree about the vertical axis through the
+stage centre: state, goal and actions together (xy rotated, yaw offset and wrapped with the
+gripper's half-turn symmetry). Chunks past the last grasp are padded with the last action and
+the stop flag +1 (the reference code never trains its stop token). 360 rotations x steps of
+each demo, drawn on the fly.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+from sculpt_msgs_py.conventions import wrap_yaw
+
+from .conditioning import normalise_previous
+from .prediction import resample
+
+
+def rotate_about(points: np.ndarray, centre_xy, angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    out = np.array(points, dtype=np.float32, copy=True)
+    dx, dy = out[..., 0] - centre_xy[0], out[..., 1] - centre_xy[1]
+    out[..., 0] = centre_xy[0] + c * dx - s * dy
+    out[..., 1] = centre_xy[1] + s * dx + c * dy
+    return out
+
+
+def rotate_actions(actions: np.ndarray, centre_xy, angle: float) -> np.ndarray:
+    out = np.array(actions, dtype=np.float64, copy=True)
+    out[..., :2] = rotate_about(out[..., :3], centre_xy, angle)[..., :2]
+    out[..., 3] = wrap_yaw(out[..., 3] + angle)
+    return out
+
+
+def chunk_with_stop(actions: np.ndarray, start: int, horizon: int) -> np.ndarray:
+    """(H, 6): actions from ``start``, padded with the last action, stop flag -1 / +1."""
+    k = len(actions)
+    idx = np.minimum(np.arange(start, start + horizon), k - 1)
+    flags = np.where(np.arange(start, start + horizon) < k, -1.0, 1.0)
+    return np.column_stack([actions[idx], flags])
+
+
+def all_action_rows(demos, centre_xy) -> np.ndarray:
+    """Every action (with both stop flags) under every whole-degree rotation: for fitting
+    the normaliser to the range the augmented data covers."""
+    rows = []
+    for d in demos:
+        for deg in range(0, 360, 5):
+            r = rotate_actions(d.actions, centre_xy, math.radians(deg))
+            rows.append(np.column_stack([r, -np.ones(len(r))]))
+    rows = np.concatenate(rows)
+    return np.concatenate([rows, np.column_stack([rows[:, :5], np.ones(len(rows))])])
+
+
+class DemoDataset(torch.utils.data.Dataset):
+    """Indexes (demo, step, rotation); ``length`` is 360 x steps summed over demos."""
+
+    def __init__(self, demos, normalizer, horizon: int, num_points: int, centre_xy,
+                 augment: bool = True, seed: int = 0):
+        self.demos = demos
+        self.normalizer = normalizer
+        self.horizon, self.num_points = horizon, num_points
+        self.centre_xy = np.asarray(centre_xy, np.float64)
+        self.augment = augment
+        self.index = [(i, j) for i, d in enumerate(demos) for j in range(len(d.actions))]
+        self.rotations = 360 if augment else 1
+        self.seed = seed
+
+    def __len__(self):
+        return len(self.index) * self.rotations
+
+    def __getitem__(self, item):
+        pair, deg = divmod(item, self.rotations)
+        i, j = self.index[pair]
+        demo = self.demos[i]
+        rng = np.random.default_rng((self.seed, item))
+        angle = math.radians(deg) if self.augment else 0.0
+        state = resample(demo.states[j], self.num_points, rng)
+        goal = resample(demo.goal, self.num_points, rng)
+        state = rotate_about(state, self.centre_xy, angle)
+        goal = rotate_about(goal, self.centre_xy, angle)
+        actions = rotate_actions(demo.actions, self.centre_xy, angle)
+        raw = chunk_with_stop(actions, j, self.horizon)
+        chunk = self.normalizer.normalize(raw)
+        chunk[:, 5] = raw[:, 5]           # the stop flag stays exactly -1 / +1
+        prev = normalise_previous(self.normalizer, actions[j - 1] if j else None)
+        return (torch.from_numpy(state), torch.from_numpy(goal),
+                torch.from_numpy(prev.astype(np.float32)),
+                torch.from_numpy(chunk.astype(np.float32)))
+

@@ -1,0 +1,1 @@
+"""The simulated cell: clay, simulated arm, fake_hardware, scripted expert, demonstrations."""

@@ -1,0 +1,27 @@
+from setuptools import find_packages, setup
+
+package_name = "sculpt_sim"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="SculptDiff cell developers",
+    maintainer_email="sculptdiff-cell@example.org",
+    description=open("package.xml").read().split("<description>")[1].split("</description>")[0],
+    license="MIT",
+    entry_points={
+        "console_scripts": [
+            "fake_hardware = sculpt_sim.fake_hardware_node:main",
+            "franky_sim = sculpt_sim.franky_arm_node:main",
+            "sculpt-gen-demos = sculpt_sim.demo_generator:main",
+            "sculpt-render = sculpt_sim.render:main",
+        ],
+    },
+)

@@ -1,0 +1,134 @@
+"""What the nodes delegate to, tested without processes: the capture wait (cloud_fusion), the
+episode recorder (sculpt_loop), the camera streams and replay (fake_hardware)."""
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sculpt_msgs_py.cell_config import load_cell
+from sculpt_msgs_py.grasp import vector_to_grasp
+from sculpt_msgs_py.point_cloud2 import arrays_to_cloud, cloud_to_arrays
+from sculpt_perception.capture import wait_for_group
+from sculpt_perception.sync import CloudSynchronizer
+from sculpt_robot.bag import GOAL_TOPIC, GRASP_TOPIC, is_finished, read_episode
+from sculpt_robot.recorder import EpisodeRecorder
+from sculpt_sim.camera_streams import CameraStreams, RecordedEpisode, cell_with_depth_mode
+
+REPO = Path(__file__).resolve().parents[1]
+S = 1_000_000_000
+
+
+class Clock:
+    def __init__(self):
+        self.t = 10 * S
+
+    def __call__(self):
+        return self.t
+
+
+def synchroniser(clock, names=("a", "b"), timeout_s=1.0):
+    return CloudSynchronizer(list(names), int(0.05 * S), int(timeout_s * S))
+
+
+def test_capture_waits_for_every_camera_after_not_before():
+    clock = Clock()
+    sync = synchroniser(clock)
+    sync.add("a", 9 * S, "old-a", clock())
+    sync.add("b", 9 * S, "old-b", clock())
+
+    def later():
+        time.sleep(0.2)
+        sync.add("a", 11 * S, "new-a", clock())
+        sync.add("b", 11 * S + 1000, "new-b", clock())
+    threading.Thread(target=later).start()
+    t0 = time.monotonic()
+    wait = wait_for_group(sync, 10 * S, 5.0, "fuse_others", clock, 1.0)
+    assert 0.15 < time.monotonic() - t0 < 2.0
+    assert wait.group.members == {"a": "new-a", "b": "new-b"} and not wait.group.missing
+
+
+def test_capture_refuses_at_once_on_a_dead_camera_or_fuses_the_others():
+    clock = Clock()
+    sync = synchroniser(clock)
+    sync.add("a", 11 * S, "a", clock())
+    clock.t += 2 * S                         # b never sent: dead after 1 s; a still fresh
+    sync.add("a", 12 * S, "a2", clock())
+    t0 = time.monotonic()
+    refused = wait_for_group(sync, 10 * S, 5.0, "refuse", clock, 1.0)
+    assert time.monotonic() - t0 < 0.5 and refused.group is None
+    assert "refused: no cloud for 1.0 s from b" in refused.reason
+    fused = wait_for_group(sync, 10 * S, 5.0, "fuse_others", clock, 1.0)
+    assert fused.group.members == {"a": "a2"} and fused.group.missing == ["b"]
+
+
+def test_a_camera_not_heard_from_yet_is_dead_only_after_the_timeout():
+    clock = Clock()
+    sync = CloudSynchronizer(["a", "b"], int(0.05 * S), S, start_ns=clock())
+    sync.add("a", 11 * S, "a", clock())
+    assert sync.dead(clock()) == []                  # just started: b may still come
+    clock.t += 2 * S
+    assert sync.dead(clock()) == ["a", "b"]
+
+
+def test_capture_times_out_with_the_reason():
+    clock = Clock()
+    sync = synchroniser(clock)
+    sync.add("a", 9 * S, "stale", clock())
+    sync.add("b", 9 * S, "stale", clock())
+    wait = wait_for_group(sync, 10 * S, 0.3, "fuse_others", clock, 1.0)
+    assert wait.group is None and "no camera clouds stamped after 10.000 s" in wait.reason
+
+
+def test_recorder_writes_goal_states_grasps_and_repairs_what_a_crash_left(tmp_path):
+    cell = load_cell()
+    cloud = arrays_to_cloud(np.random.default_rng(0).normal(size=(64, 3)), cell.base_frame, 1)
+    cams = {cam.topic: arrays_to_cloud(np.ones((8, 3)), cam.frame_id, 1)
+            for cam in cell.cameras[:2]}
+    rec = EpisodeRecorder(tmp_path)
+    first = rec.start("x", cloud, 1)
+    rec.state(cams, cloud, 2)
+    rec.grasp(vector_to_grasp([0.6, 0.0, 0.13, 0.1, 0.03]), 3)
+    second = rec.start("x", cloud, 4)          # same second: a new directory, nothing lost
+    rec.close()
+    assert first != second and is_finished(first) and is_finished(second)
+    topics = [t for t, _, _ in read_episode(first)]
+    assert topics[0] == GOAL_TOPIC and topics[-1] == GRASP_TOPIC and len(topics) == 5
+    # An episode left without metadata (recorder killed) is repaired by the next recorder.
+    (first / "metadata.yaml").unlink()
+    logs = []
+    EpisodeRecorder(tmp_path, logs.append)
+    assert is_finished(first) and (tmp_path / f"{first.name}.unfinished").is_dir()
+    assert any("repaired unfinished episode" in m for m in logs)
+
+
+def test_camera_streams_publish_each_cameras_frame_and_mute_on_request():
+    cell = cell_with_depth_mode(load_cell(), "424x240", 3.0)
+    streams = CameraStreams(cell, organized=True)
+    n = 424 * 240
+    views = {c.name: (np.full((n, 3), 0.3, np.float32), np.zeros((n, 3), np.uint8))
+             for c in cell.cameras}
+    streams.show_rendered(views)
+    out = streams.stamped(stamp := arrays_to_cloud(np.zeros((1, 3)), "f", 5).header.stamp)
+    assert [i for i, _ in out] == [0, 1, 2, 3]
+    msg = out[1][1]
+    assert msg.header.frame_id == cell.cameras[1].frame_id and (msg.width, msg.height) == \
+        (424, 240) and msg.header.stamp == stamp
+    assert streams.mute("cam2, cam4") == "" and [i for i, _ in streams.stamped(stamp)] == [0, 2]
+    assert "unknown cameras ['cam9']" in streams.mute("cam9")
+    assert streams.muted == {"cam2", "cam4"}                   # a refused change keeps the old
+    with pytest.raises(ValueError, match="camera resolution"):
+        cell_with_depth_mode(cell, "320x240", 3.0)
+
+
+def test_recorded_episode_replays_one_state_per_squeeze():
+    cell = load_cell()
+    episode = RecordedEpisode(REPO / "tests" / "fixtures" / "replay_x",
+                              [c.topic for c in cell.cameras])
+    first = {t: cloud_to_arrays(m, False).xyz for t, m in episode.cameras().items()}
+    assert len(first) == 4
+    assert episode.advance() == 1 and episode.advance() == 2 and episode.advance() == 2
+    last = episode.cameras()
+    topic = next(iter(first))
+    assert not np.array_equal(first[topic], cloud_to_arrays(last[topic], False).xyz)
