@@ -1,4 +1,4 @@
-# ros2 run sculpt_robot fake_hardware --ros-args --params-file config/fake_hardware.yaml
+# ros2 run sculpt_sim fake_hardware --ros-args --params-file config/fake_hardware.yaml
 fake_hardware:
   ros__parameters:
     mode: sim                   # sim (simulated clay and arm) | follow (clay only, squeezes from squeeze_topic) | replay (a rosbag2 episode)
@@ -11,8 +11,8 @@ fake_hardware:
     time_scale: 0.0             # motion time = distance / speed x this (1.0 = real speed)
     render_fingers: false       # re-render with the fingers in view after each move
     bag: ""                     # replay mode: a rosbag2 directory
-    camera_resolution: 640x480  # D415 depth mode: 640x480 | 848x480 | 424x240
-    camera_max_range: 3.0       # m, like realsense-ros threshold_filter.max_distance
+    camera_resolution: ""       # "" = cell.yaml's camera_model; or a D415 depth mode: 640x480 | 848x480 | 424x240
+    camera_max_range: 0.0       # m, like realsense-ros threshold_filter.max_distance (<= 0: cell.yaml's)
     organized: true             # true: H x W with NaN holes; false: valid points only (realsense-ros default)
     hardware_service: /sim/hardware
     muted_cameras: ""           # fault drills: e.g. "cam2,cam3" stop publishing (settable live)

@@ -8,10 +8,11 @@ import pytest
 
 from sculpt_msgs_py.cell_config import (CellConfig, CellConfigError, GraspRejected, load_cell,
                                         load_cell_dict, load_extrinsics, save_extrinsics)
-from sculpt_msgs_py.conventions import (hand_quaternion, hand_rotation, wrap_yaw,
+from sculpt_msgs_py.conventions import (hand_quaternion, hand_rotation, nearest_hand_rotation,
+                                        quaternion_of_hand_rotation, wrap_yaw,
                                         yaw_from_hand_quaternion, yaw_from_hand_rotation)
 from sculpt_msgs_py.goals import goal_names, load_goal
-from sculpt_msgs_py.transforms import quaternion_to_matrix
+from sculpt_msgs_py.transforms import matrix_to_quaternion, quaternion_to_matrix
 
 
 @pytest.fixture
@@ -41,6 +42,10 @@ def test_the_shipped_cell_loads_typed():
     (lambda r: r["cameras"][1].update(name="cam1"), "names must be unique"),
     (lambda r: r["cameras"][2]["extrinsics"].pop("orientation"), "cameras[2].extrinsics"),
     (lambda r: r["stage"].update(top_z="high"), "stage.top_z: expected a number"),
+    (lambda r: r["cameras"][0]["extrinsics"].update(orientation=[0, 0, 0, 0]), "not all zero"),
+    (lambda r: r["fusion"]["colour"].update(ranges={"a": [5, -5]}), "fusion.colour.ranges.a"),
+    (lambda r: r.update(observation_pose=[0.6, 0.0, 0.2]), "observation_pose: z 0.2"),
+    (lambda r: r.update(fusion=[1, 2]), "fusion: expected a mapping"),
 ])
 def test_bad_configs_are_errors_that_name_the_key(raw, change, key):
     change(raw)
@@ -85,6 +90,34 @@ def test_hand_orientation_closes_along_the_yaw_and_reads_back(deg):
     assert yaw_from_hand_rotation(hand_rotation(yaw)) == pytest.approx(yaw, abs=1e-9)
 
 
+def test_a_read_back_yaw_near_the_wrap_recommands_the_same_hand():
+    """Commanded yaw 1e-4, read back -9e-4 (1 mrad of wrist error): the wrap alone would pick
+    the hand half a turn away; the nearest of the two keeps the wrist where it is."""
+    at_squeeze = hand_quaternion(1e-4)
+    read_back = yaw_from_hand_quaternion(hand_quaternion(-9e-4))
+    naive = quaternion_to_matrix(hand_quaternion(read_back))
+    current = quaternion_to_matrix(at_squeeze)
+    nearest = quaternion_to_matrix(quaternion_of_hand_rotation(
+        nearest_hand_rotation(read_back, hand_rotation(1e-4))))
+
+    def turn(a, b):
+        return math.degrees(math.acos(np.clip((np.trace(a.T @ b) - 1) / 2, -1, 1)))
+    assert turn(naive, current) > 179.0 and turn(nearest, current) < 0.1
+    closing = nearest[:, 1]
+    assert wrap_yaw(math.atan2(closing[1], closing[0]) - read_back) == pytest.approx(0, abs=1e-9)
+    # Back at the observation pose the wrist unwinds: never more than 135 deg from home.
+    assert nearest_hand_rotation(yaw_from_hand_rotation(0.0), math.radians(100)) == 0.0
+    assert nearest_hand_rotation(math.radians(-80), math.radians(-1)) == pytest.approx(
+        math.radians(10))
+
+
+@pytest.mark.parametrize("deg", [-80, -60, -30, 0, 30, 60, 89])
+def test_rotation_matrix_to_quaternion_and_back_for_half_turns(deg):
+    q = hand_quaternion(math.radians(deg))          # w = 0: a half turn, the ambiguous case
+    np.testing.assert_allclose(quaternion_to_matrix(matrix_to_quaternion(
+        quaternion_to_matrix(q))), quaternion_to_matrix(q), atol=1e-9)
+
+
 def test_home_closes_along_base_y():
     assert yaw_from_hand_quaternion([1.0, 0.0, 0.0, 0.0]) == pytest.approx(-math.pi / 2)
     assert yaw_from_hand_rotation(0.0) == pytest.approx(-math.pi / 2)   # rz 0 -> along y
@@ -95,3 +128,5 @@ def test_goals_by_name_or_a_clear_error():
     assert load_goal(" X ").shape[1] == 3
     with pytest.raises(KeyError, match=r"unknown goal_name 'pyramid' \(known: \["):
         load_goal("pyramid")
+    with pytest.raises(KeyError, match="unknown goal_name"):
+        load_goal("../goals/x")                    # names, never paths

@@ -183,33 +183,13 @@ def test_closing_axis_follows_the_commanded_yaw(cell):
 
 
 def _plan(grasp):
-    """The project's plan for one squeeze; written out here if motion.py's API moved."""
-    try:
-        from sculpt_robot.motion import plan_grasp
-        cell_yaml = Path(__file__).parents[1] / "config" / "cell.yaml"
-        try:
-            from sculpt_msgs_py.cell_config import load_cell
-            cell = load_cell(cell_yaml)
-            max_speed = cell.workspace.max_speed
-        except ImportError:                 # the older API
-            import yaml
-            from sculpt_robot.motion import Limits
-            cell = Limits.from_cell(yaml.safe_load(cell_yaml.read_text()))
-            max_speed = cell.max_speed
-        assert max_speed == MAX_SPEED
-        return [(s.phase, s.command, tuple(s.pose), s.width, s.speed, s.duration)
-                for s in plan_grasp(grasp, cell, start_pose=SAFE)], "sculpt_robot.motion"
-    except Exception as exc:                # noqa: BLE001 - fall back to the written-out plan
-        x, y, z, yaw, width = grasp
-        v, vg, up = MAX_SPEED, MAX_GRIPPER_SPEED, 0.08
-        return [("approach", "fingers", (), MAX_OPENING, vg, 0),
-                ("approach", "move", (x, y, z + up, yaw), 0, v, 0),
-                ("descend", "move", (x, y, z, yaw), 0, v / 2, 0),
-                ("squeeze", "grasp", (), width, vg, 0),
-                ("hold", "wait", (), 0, 0, 1.0),
-                ("release", "fingers", (), MAX_OPENING, vg, 0),
-                ("retreat", "move", (x, y, z + up, yaw), 0, v / 2, 0),
-                ("retreat", "move", (0.60, 0.0, 0.425, 0.0), 0, v, 0)], f"written out ({exc})"
+    """The project's plan for one squeeze (sculpt_robot.motion, the cell's speeds)."""
+    from sculpt_msgs_py.cell_config import load_cell
+    from sculpt_robot.motion import plan_grasp
+    cell = load_cell()
+    assert cell.workspace.max_speed == MAX_SPEED
+    return [(s.phase, s.command, tuple(s.pose), s.width, s.speed, s.duration)
+            for s in plan_grasp(grasp, cell, start_pose=SAFE)], "sculpt_robot.motion"
 
 
 @pytest.fixture(scope="module")

@@ -111,7 +111,7 @@ def test_estop_mid_descent_stops_refuses_until_reset_and_cancel_retreats(launch,
         _, client = start_driver(launch, sim, ros_client)
         estop = ros_client.service(Trigger, "/sculpt/estop")
         reset = ros_client.service(Trigger, "/sculpt/reset_estop")
-        grasp = [0.60, 0.0, 0.13, 0.5, 0.03]
+        grasp = [0.60, 0.0, 0.13, 0.0, 0.03]      # yaw 0: where the hand rotation wraps
         descending = threading.Event()
         with HandSpeedSampler(sim) as speeds:
             handle, _ = send(ros_client, client, grasp,

@@ -238,9 +238,12 @@ def test_gripper_driver_fuzzed_goals_refused_with_the_limit_then_executes(launch
 # --- cloud_fusion (camera topics and the capture service) -------------------------------
 def test_cloud_fusion_fuzzed_camera_clouds_and_captures_then_fuses(launch, ros_client):
     helper = Path(__file__).parent / "helpers" / "camera_publisher.py"
-    launch([sys.executable, str(helper)])
+    # 2 Hz: at 10 Hz four VGA streams keep cloud_fusion at ~100 % of a core on these 2 cores
+    # (the ingest issue), and the 80 MB cloud below then waited for minutes.
+    launch([sys.executable, str(helper), "--rate", "2"])
     node = launch(node_command("cloud_fusion", params=CONFIG / "cloud_fusion.yaml",
-                               ros_args=["-p", "max_capture_timeout:=3.0"]))
+                               ros_args=["-p", "max_capture_timeout:=3.0",
+                                         "-p", "camera_timeout:=3.0"]))
     capture = ros_client.service(CaptureCloud, "/sculpt/capture", timeout=60)
     pub = ros_client.node.create_publisher(PointCloud2, "/cam4/camera/depth/color/points",
                                            qos_profile_sensor_data)

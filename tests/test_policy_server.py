@@ -105,30 +105,27 @@ def test_server_answers_rejects_bad_requests_and_keeps_serving(launch, ros_clien
     assert markers[-1].markers[0].action == 3      # DELETEALL, then one cube per grasp
 
 
-def test_whatever_the_model_produces_the_answer_is_inside_the_limits(launch, ros_client,
-                                                                     tiny_checkpoint):
-    """A state of huge finite coordinates reaching the model (the input check opened up): the
-    server answers (success=false naming the problem, or grasps inside the workspace) and
-    keeps serving; it used to exit on the next request."""
+def test_a_model_answering_nan_gets_a_refusal_not_a_dead_server(launch, ros_client):
+    """A state with some points at 1e20 m (finite) makes the shipped compact policy predict NaN
+    grasps. The server used to convert them outside its error handling and exit with status 1
+    ("fatal: grasp vector has non-finite values"); it must answer success=false with the
+    reason and keep serving. (max_coordinate is opened up so the request reaches the model.)"""
     server = launch(node_command(
         "policy_server", params=REPO / "config" / "policy_server.yaml",
-        ros_args=["-p", f"policies:=['tiny={tiny_checkpoint}']", "-p", "default_policy:=tiny",
+        ros_args=["-p", "policies:=['compact=models/compact']", "-p", "default_policy:=compact",
                   "-p", "max_coordinate:=1.0e30", "-p", "warmup:=false"]))
     client = ros_client.service(PredictGrasps, "/sculpt/predict_grasps", timeout=120)
-    assert ros_client.call(client, request()).success
-    for scale in (1e20, 1e30):
-        far = request(seed=5)
-        points = arrays_to_cloud_points(far.state).astype(np.float64)
-        points[:50] *= scale
-        far.state = arrays_to_cloud(points, "panda_link0", 1)
-        resp = ros_client.call(client, far)
-        if resp.success:
-            for g in resp.grasps:
-                v = grasp_to_vector(g)
-                load_cell().workspace.check_grasp(v)       # finite and inside every limit
-        else:
-            assert "refuses" in resp.message or "failed" in resp.message, resp.message
-        good = ros_client.call(client, request())
-        assert good.success, good.message
-        assert good.policy_points == TINY["num_points"]
+    good = request()
+    assert ros_client.call(client, good).success
+    far = request(seed=5)
+    points = arrays_to_cloud_points(far.state).astype(np.float64)
+    points[:50] *= 1e20
+    far.state = arrays_to_cloud(points, "panda_link0", 1)
+    resp = ros_client.call(client, far)
+    assert not resp.success and "non-finite" in resp.message, resp.message
+    again = ros_client.call(client, good)
+    assert again.success, again.message
+    assert again.policy_points == 512                      # the compact model's num_points
+    for g in again.grasps:
+        load_cell().workspace.check_grasp(grasp_to_vector(g))   # finite, inside every limit
     assert server.alive()

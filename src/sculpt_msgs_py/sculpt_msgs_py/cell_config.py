@@ -97,8 +97,10 @@ def _colour_ranges(v, key):
     for name, bounds in v.items():
         if not isinstance(bounds, (list, tuple)) or len(bounds) != 2:
             raise CellConfigError(f"{key}.{name}: expected [min, max] (null = unbounded)")
-        out[str(name)] = tuple(None if b is None else _number(b, f"{key}.{name}")
-                               for b in bounds)
+        lo, hi = (None if b is None else _number(b, f"{key}.{name}") for b in bounds)
+        if lo is not None and hi is not None and lo > hi and name != "h":   # hue may wrap
+            raise CellConfigError(f"{key}.{name}: [min, max] with min <= max, got {list(bounds)}")
+        out[str(name)] = (lo, hi)
     return out
 
 
@@ -384,6 +386,8 @@ class FusionSettings:
 
     @classmethod
     def from_dict(cls, d, key: str) -> "FusionSettings":
+        if d is not None and not isinstance(d, dict):
+            raise CellConfigError(f"{key}: expected a mapping, got {d!r}")
         d = dict(d or {})
         unknown = sorted(set(d) - set(cls.SECTIONS) - {"min_clay_points"})
         if unknown:
@@ -455,6 +459,10 @@ class CellConfig:
         if w.width[1] > g.max_opening + LIMIT_TOLERANCE:
             raise CellConfigError(f"workspace.width: the maximum {w.width[1]} is more than "
                                   f"gripper.max_opening {g.max_opening}")
+        if self.observation_pose[2] < w.z[1] + w.clearance:
+            raise CellConfigError(f"observation_pose: z {self.observation_pose[2]} is below the "
+                                  f"highest approach (workspace.z max + clearance = "
+                                  f"{w.z[1] + w.clearance:.3f})")
         if w.z[0] < self.z_floor - LIMIT_TOLERANCE:
             raise CellConfigError(
                 f"workspace.z: the lowest grasp puts the pad bottom at "

@@ -10,7 +10,10 @@ quaternion (x, y, z, w) = (1, 0, 0, 0), i.e. a half turn about base x) that is t
 The hand's rotation about base z from home, ``rz`` (the authors' dataset stores it in degrees),
 therefore puts the closing axis at ``rz + 90 deg``. ``hand_rotation`` / ``hand_quaternion`` map a
 closing yaw to the hand, ``yaw_from_hand_quaternion`` reads the closing yaw back from a measured
-hand orientation; both wrap the same way, so a read-back yaw commands the same hand again.
+hand orientation. Two hand orientations, half a turn apart, close along one yaw; at yaw ~ 0 the
+wrap switches between them, so a yaw read back from a hand at rest may name the other one.
+Motions that start from a known hand (lifts, corrections) use ``nearest_hand_rotation``: the
+one of the two nearer the current rotation, never a half turn of the wrist.
 """
 from __future__ import annotations
 
@@ -45,8 +48,27 @@ def yaw_from_hand_rotation(rotation):
 def hand_quaternion(yaw) -> np.ndarray:
     """(x, y, z, w) of a downward hand whose fingers close along ``yaw``: Rz(rotation) * home,
     home = a half turn about base x."""
+    return quaternion_of_hand_rotation(float(hand_rotation(yaw)))
+
+
+# How far from home the wrist may stay turned to keep a motion from turning it half a turn.
+MAX_HAND_ROTATION = 3 * math.pi / 4
+
+
+def nearest_hand_rotation(yaw, current_rotation: float) -> float:
+    """Of the two hand rotations closing along ``yaw`` (r and r +- pi), the one nearer the
+    hand's current rotation (rad), as long as it stays within MAX_HAND_ROTATION of home (else
+    the wrapped one: returning to the observation pose unwinds the wrist)."""
     r = float(hand_rotation(yaw))
-    return np.array([math.cos(r / 2), math.sin(r / 2), 0.0, 0.0])
+    other = r + math.pi if r < 0 else r - math.pi
+    def turn(a):
+        return abs(math.remainder(a - float(current_rotation), 2 * math.pi))
+    return other if turn(other) < turn(r) and abs(other) <= MAX_HAND_ROTATION else r
+
+
+def quaternion_of_hand_rotation(rotation: float) -> np.ndarray:
+    """(x, y, z, w) of the downward hand turned by ``rotation`` about base z from home."""
+    return np.array([math.cos(rotation / 2), math.sin(rotation / 2), 0.0, 0.0])
 
 
 def yaw_from_hand_quaternion(q_xyzw) -> float:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +24,7 @@ def load_goal(name: str, directory: str | os.PathLike | None = None) -> np.ndarr
     directory = Path(directory or goals_dir())
     key = name.strip().lower()
     path = directory / f"{key}.npy"
-    if not key or not path.is_file():
+    if not re.fullmatch(r"[a-z0-9_]+", key) or not path.is_file():    # no paths in names
         raise KeyError(f"unknown goal_name {name!r} (known: {goal_names(directory)})")
     cloud = np.load(path)
     if cloud.ndim != 2 or cloud.shape[1] != 3 or len(cloud) == 0:

@@ -5,7 +5,11 @@ import numpy as np
 
 
 def quaternion_to_matrix(q_xyzw) -> np.ndarray:
-    x, y, z, w = np.asarray(q_xyzw, dtype=np.float64) / np.linalg.norm(q_xyzw)
+    q = np.asarray(q_xyzw, dtype=np.float64)
+    if q.shape != (4,) or not np.isfinite(q).all() or np.linalg.norm(q) < 1e-9:
+        raise ValueError(f"a quaternion is 4 finite values (x, y, z, w), not all zero; got "
+                         f"{q.tolist()}")
+    x, y, z, w = q / np.linalg.norm(q)
     return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
@@ -14,16 +18,25 @@ def quaternion_to_matrix(q_xyzw) -> np.ndarray:
 
 
 def matrix_to_quaternion(rot: np.ndarray) -> np.ndarray:
-    """3x3 rotation -> (x, y, z, w), w >= 0."""
+    """3x3 rotation -> (x, y, z, w) with w >= 0, from the largest of the four candidates
+    (Shepperd's method: exact for half turns, where w = 0 and the off-diagonal signs matter)."""
     m = np.asarray(rot, dtype=np.float64)
-    w = np.sqrt(max(0.0, 1 + m[0, 0] + m[1, 1] + m[2, 2])) / 2
-    x = np.sqrt(max(0.0, 1 + m[0, 0] - m[1, 1] - m[2, 2])) / 2
-    y = np.sqrt(max(0.0, 1 - m[0, 0] + m[1, 1] - m[2, 2])) / 2
-    z = np.sqrt(max(0.0, 1 - m[0, 0] - m[1, 1] + m[2, 2])) / 2
-    x = np.copysign(x, m[2, 1] - m[1, 2])
-    y = np.copysign(y, m[0, 2] - m[2, 0])
-    z = np.copysign(z, m[1, 0] - m[0, 1])
-    return np.array([x, y, z, w])
+    t = np.trace(m)
+    if t > max(m[0, 0], m[1, 1], m[2, 2]):
+        w = np.sqrt(1 + t) / 2
+        q = np.array([(m[2, 1] - m[1, 2]) / (4 * w), (m[0, 2] - m[2, 0]) / (4 * w),
+                      (m[1, 0] - m[0, 1]) / (4 * w), w])
+    else:
+        i = int(np.argmax([m[0, 0], m[1, 1], m[2, 2]]))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        v = np.sqrt(max(0.0, 1 + m[i, i] - m[j, j] - m[k, k])) / 2
+        q = np.empty(4)
+        q[i] = v
+        q[j] = (m[j, i] + m[i, j]) / (4 * v)
+        q[k] = (m[k, i] + m[i, k]) / (4 * v)
+        q[3] = (m[k, j] - m[j, k]) / (4 * v)
+    q /= np.linalg.norm(q)
+    return -q if q[3] < 0 else q
 
 
 def make_transform(position, quaternion_xyzw) -> np.ndarray:
@@ -40,8 +53,9 @@ def transform_from_config(entry: dict) -> np.ndarray:
         if t.shape != (4, 4) or not np.allclose(t[3], [0, 0, 0, 1]):
             raise ValueError(f"extrinsics matrix must be a 4x4 rigid transform, got {t.tolist()}")
         rot = t[:3, :3]
-        if not np.allclose(rot @ rot.T, np.eye(3), atol=1e-4):
-            raise ValueError("extrinsics matrix rotation part is not orthonormal")
+        if not np.allclose(rot @ rot.T, np.eye(3), atol=1e-4) or np.linalg.det(rot) < 0:
+            raise ValueError("extrinsics matrix rotation part is not a rotation (orthonormal, "
+                             "determinant +1)")
         return t
     if "position" in entry and "orientation" in entry:
         return make_transform(entry["position"], entry["orientation"])

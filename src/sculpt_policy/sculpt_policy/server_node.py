@@ -42,7 +42,7 @@ def validate_cloud(msg, what: str, min_points: int, max_points: int,
         xyz = checked_xyz(msg, what, min_points, max_points)
     except ValueError as exc:
         raise RequestError(str(exc)) from None
-    far = float(np.abs(xyz).max())
+    far = float(np.sqrt(np.einsum("ij,ij->i", xyz, xyz).max()))
     if far > max_coordinate:
         raise RequestError(f"{what} has a point {far:.3g} m from the base frame's origin, "
                            f"more than max_coordinate={max_coordinate} m")
@@ -107,6 +107,11 @@ class PolicyServer(Node):
 
     def predict(self, request, response):
         name = request.policy or self.default
+        if not request.state.data and not request.goal.data and not request.state.width:
+            # A ping (the loop asks before each queued grasp whether the server is alive).
+            response.success, response.message = False, "ping: no state or goal given"
+            response.policy_points = self.policy_points(name) if name in self.predictors else 0
+            return response
         try:
             if name not in self.predictors:
                 raise RequestError(f"unknown policy {name!r}; serving {sorted(self.predictors)}")

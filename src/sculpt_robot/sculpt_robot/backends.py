@@ -10,7 +10,6 @@
 """
 from __future__ import annotations
 
-from sculpt_msgs_py.runtime import wait_future, wait_until_ready
 
 
 class BackendError(RuntimeError):
@@ -44,6 +43,7 @@ class RosHardwareBackend:
         self.service, self.timeout = service, timeout
 
     def _wait(self, future, what: str, timeout: float):
+        from sculpt_msgs_py.runtime import wait_future
         try:
             return wait_future(future, timeout, f"hardware '{what}'")
         except TimeoutError as exc:
@@ -55,6 +55,7 @@ class RosHardwareBackend:
                 raise BackendError(f"hardware stop service {self.service}/stop is not available")
             self._wait(self.stop_client.call_async(self.trigger.Request()), "stop", 5.0)
             return [], 0.0
+        from sculpt_msgs_py.runtime import wait_until_ready
         if not wait_until_ready(self.client, min(self.timeout, 30.0)):
             raise BackendError(f"hardware service {self.service} is not available")
         req = self.srv_type.Request(command=command, pose=[float(v) for v in pose],

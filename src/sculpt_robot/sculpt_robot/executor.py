@@ -112,14 +112,13 @@ class PlanExecutor:
         except GraspRejected as exc:
             return GraspOutcome("rejected", f"rejected: {exc}")
         except BackendError as exc:
+            self._latch_robot_fault()
             return GraspOutcome("aborted", f"hardware unavailable: {exc}")
         try:
             stopped = self.run(plan, cancelled, feedback)
         except BackendError as exc:
-            self.last_error = str(exc)
             stopped = f"hardware error: {exc}"
         if self.estopped.is_set():
-            self.last_error = ""        # the backend error, if any, is the stop itself
             if self.estop_release:      # motion has stopped; now free the clay, slowly
                 self._release_after_estop()
             return GraspOutcome("aborted", "e-stop: motion stopped" +

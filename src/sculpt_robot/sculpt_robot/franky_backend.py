@@ -71,7 +71,8 @@ import time
 
 import numpy as np
 
-from sculpt_msgs_py.conventions import hand_quaternion, yaw_from_hand_quaternion
+from sculpt_msgs_py.conventions import (hand_rotation, nearest_hand_rotation,
+                                        quaternion_of_hand_rotation, yaw_from_hand_quaternion)
 
 from .backends import BackendError
 
@@ -270,7 +271,10 @@ class FrankyBackend:
 
     @property
     def fault(self) -> str | None:
-        """The latched arm error (motion refused until recover()), or None."""
+        """The latched arm error or a lost connection (motion refused until recover()), or
+        None."""
+        if not self._connected:
+            return self._fault or f"not connected to the Franka at {self.robot_ip}"
         return self._fault
 
     def close(self):
@@ -408,7 +412,13 @@ class FrankyBackend:
             d = start[:3, :3].T @ (target - start[:3, 3])        # in franky's planning frame
             limit = self.robot.translation_velocity_limit
             limit.set(min(per_axis_speed(d, speed) / fac, limit.max))
-            motion = f.CartesianMotion(f.Affine([x, y, z], hand_quaternion(yaw)),
+            # Of the two hands closing along yaw, the one nearer the last commanded: a lift
+            # re-commanding a read-back yaw near 0 must not turn the wrist half a turn.
+            last = getattr(self, "_hand_rotation", None)
+            rotation = float(hand_rotation(yaw)) if last is None else \
+                nearest_hand_rotation(yaw, last)
+            self._hand_rotation = rotation
+            motion = f.CartesianMotion(f.Affine([x, y, z], quaternion_of_hand_rotation(rotation)),
                                        relative_dynamics_factor=f.RelativeDynamicsFactor(
                                            fac, fac, fac))
             contact = []

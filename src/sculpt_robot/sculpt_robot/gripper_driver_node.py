@@ -78,10 +78,11 @@ class GripperDriver(Node):
                                    goal_callback=self.on_goal,
                                    cancel_callback=lambda _: CancelResponse.ACCEPT,
                                    callback_group=ReentrantCallbackGroup())
-        services = MutuallyExclusiveCallbackGroup()
-        self.create_service(Trigger, "/sculpt/estop", self.estop, callback_group=services)
+        # The e-stop has its own group: it must never wait behind a reset that is recovering.
+        self.create_service(Trigger, "/sculpt/estop", self.estop,
+                            callback_group=MutuallyExclusiveCallbackGroup())
         self.create_service(Trigger, "/sculpt/reset_estop", self.reset_estop,
-                            callback_group=services)
+                            callback_group=MutuallyExclusiveCallbackGroup())
         self.get_logger().info(f"gripper driver ({backend} backend) on /sculpt/execute_grasp")
 
     def _connect_franky(self, cell, robot_ip, options, timeout):

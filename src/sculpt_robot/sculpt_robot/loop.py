@@ -135,6 +135,9 @@ def _run(result, goal, capture, predict, execute, settings, on_grasp, cancelled,
             result.grasps.append(record)
             if on_grasp is not None:
                 on_grasp(record)
+        if cancelled():
+            result.stop_reason = "canceled"
+            break
         if pred.done and len(chunk) == len(pred.grasps):
             result.stop_reason = "policy done"
             break

@@ -9,6 +9,7 @@ record directory (sculpt_robot.bag holds the format and its crash safety).
 """
 from __future__ import annotations
 
+import re
 from datetime import datetime
 from pathlib import Path
 from typing import Callable
@@ -43,7 +44,8 @@ class EpisodeRecorder:
 
     def start(self, name: str, goal_msg, stamp_ns: int) -> Path:
         self.close()
-        base = f"{name or 'goal'}_{datetime.now().strftime('%Y%m%d_%H%M%S')}"
+        name = re.sub(r"[^a-z0-9_]+", "_", name.strip().lower()).strip("_") or "goal"
+        base = f"{name}_{datetime.now().strftime('%Y%m%d_%H%M%S')}"
         path, k = self.record_dir / base, 1
         while path.exists():                 # two episodes in one second: never overwrite
             k += 1

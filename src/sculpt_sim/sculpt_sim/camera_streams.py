@@ -23,11 +23,16 @@ D415_DEPTH_MODES = {
 
 
 def cell_with_depth_mode(cell: CellConfig, resolution: str, max_range: float) -> CellConfig:
-    """The cell with its camera model set to a D415 depth mode and range threshold."""
+    """The cell with its camera model set to a D415 depth mode and range threshold; "" and
+    max_range <= 0 keep the cell config's own."""
+    if max_range > 0:
+        cell = cell.with_camera_model(max_range=float(max_range))
+    if not resolution:
+        return cell
     if resolution not in D415_DEPTH_MODES:
         raise ValueError(f"camera resolution must be one of {sorted(D415_DEPTH_MODES)}, "
                          f"got {resolution!r}")
-    return cell.with_camera_model(**D415_DEPTH_MODES[resolution], max_range=float(max_range))
+    return cell.with_camera_model(**D415_DEPTH_MODES[resolution])
 
 
 class CameraStreams:

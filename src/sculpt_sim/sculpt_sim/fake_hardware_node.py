@@ -2,11 +2,11 @@
 (mode ``replay``).
 
 Thin ROS wiring over sculpt_sim: SimulatedCell (clay + virtual D415s), SimHardware (the arm),
-CameraStreams (what the cameras publish, muted cameras) and RecordedEpisode (replay). Both
-modes publish the cell's camera topics as the cameras would (sensor-data QoS, the calibrated
-optical frame ids, organised xyz+rgb), and serve the driver <-> hardware interface
-sculpt_msgs/srv/HardwareCommand on ``hardware_service``, so gripper_driver runs the same code
-path as on the real robot.
+CameraStreams (what the cameras publish, muted cameras) and RecordedEpisode (replay). Every
+mode publishes the cell's camera topics as the cameras would (sensor-data QoS, the calibrated
+optical frame ids, organised xyz+rgb); sim and replay also serve the driver <-> hardware
+interface sculpt_msgs/srv/HardwareCommand on ``hardware_service``, so gripper_driver runs the
+same code path as on the real robot.
 - sim: the clay simulator deforms under each squeeze; the cameras show the clay as it is after
   it (the re-render finishes before the squeeze command returns, so no later-stamped cloud
   shows the old clay). ``/sim/reset`` (std_srvs/Trigger) restores a fresh block.
@@ -18,6 +18,8 @@ path as on the real robot.
   each executed squeeze advances to the next recorded state.
 """
 from __future__ import annotations
+
+import threading
 
 import numpy as np
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
@@ -51,8 +53,8 @@ class FakeHardware(Node):
         backend = p("backend", "voxel").value
         bag = p("bag", "").value
         hardware_service = p("hardware_service", "/sim/hardware").value
-        resolution = p("camera_resolution", "640x480").value
-        max_range = p("camera_max_range", 3.0).value
+        resolution = p("camera_resolution", "").value       # "": the cell config's model
+        max_range = p("camera_max_range", 0.0).value        # <= 0: the cell config's
         organized = p("organized", True).value
         muted = p("muted_cameras", "").value     # fault drills, e.g. "cam2,cam3" (settable live)
         squeeze_topic = p("squeeze_topic", "/sculpt/squeezed").value
@@ -72,6 +74,7 @@ class FakeHardware(Node):
         if problem:
             raise ValueError(f"parameter muted_cameras names {problem}")
         self.resets = 0
+        self._clay_lock = threading.Lock()       # squeezes and resets change the clay one at a time
         self.add_on_set_parameters_callback(self._on_parameters)
         self.pubs = [self.create_publisher(PointCloud2, c.topic, qos_profile_sensor_data)
                      for c in cell.cameras]
@@ -122,8 +125,9 @@ class FakeHardware(Node):
 
     # --- hardware ------------------------------------------------------------------------
     def _squeeze_sim(self, grasp) -> None:
-        info = self.sim.grasp(grasp)
-        self.streams.show_rendered(self.sim.render())
+        with self._clay_lock:
+            info = self.sim.grasp(grasp)
+            self.streams.show_rendered(self.sim.render())
         self.get_logger().info(f"squeeze at {np.round(grasp, 4).tolist()}: "
                                f"{info.get('displaced', '?')} voxels moved")
 
@@ -153,9 +157,10 @@ class FakeHardware(Node):
         return response
 
     def reset(self, request, response):
-        self.resets += 1                  # a new variation on each reset
-        self.sim.reset(self.seed + self.resets, jitter=self.reset_jitter)
-        self.streams.show_rendered(self.sim.render())
+        with self._clay_lock:
+            self.resets += 1                  # a new variation on each reset
+            self.sim.reset(self.seed + self.resets, jitter=self.reset_jitter)
+            self.streams.show_rendered(self.sim.render())
         response.success, response.message = True, "fresh clay block"
         return response
 

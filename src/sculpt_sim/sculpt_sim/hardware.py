@@ -20,7 +20,7 @@ class HardwareError(RuntimeError):
 
 class SimHardware:
     """A simulated arm and gripper. ``on_squeeze(grasp)`` is called when the fingers close
-    on the clay: SimCell.grasp for the simulated clay, or the next recorded state in replay."""
+    on the clay: SimulatedCell.grasp for the simulated clay, or the next recorded state in replay."""
 
     def __init__(self, cell: CellConfig, on_squeeze, time_scale: float = 0.0):
         self.on_squeeze = on_squeeze
