@@ -42,7 +42,8 @@ def validate_cloud(msg, what: str, min_points: int, max_points: int,
         xyz = checked_xyz(msg, what, min_points, max_points)
     except ValueError as exc:
         raise RequestError(str(exc)) from None
-    far = float(np.sqrt(np.einsum("ij,ij->i", xyz, xyz).max()))
+    xyz64 = xyz.astype(np.float64)          # (1e20 m)^2 overflows float32
+    far = float(np.sqrt(np.einsum("ij,ij->i", xyz64, xyz64).max()))
     if far > max_coordinate:
         raise RequestError(f"{what} has a point {far:.3g} m from the base frame's origin, "
                            f"more than max_coordinate={max_coordinate} m")
