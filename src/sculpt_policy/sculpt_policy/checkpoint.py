@@ -1,6 +1,8 @@
 """Checkpoints: a directory with model.safetensors (EMA weights, used for inference),
 config.json (policy config + normaliser + training metadata), written atomically; and
-training_state.pt beside them for resuming (optimiser, scheduler, raw weights, step)."""
+training_state.pt beside them for resuming (optimiser, scheduler, raw weights, step).
+The shipped models/ store their weights as fp16 (half the size); loading copies them into the
+model's fp32 parameters, so either precision loads the same way."""
 from __future__ import annotations
 
 import json
