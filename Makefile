@@ -23,9 +23,12 @@ demo: setup
 bench: setup
 	$(VENV)/bin/sculpt-bench-codec
 	$(VENV)/bin/sculpt-bench-fusion
+	$(VENV)/bin/sculpt-bench-ingest
 	$(VENV)/bin/sculpt-bench-policy
 
-# Build the workspace with colcon into build/ install/ log/ (the layout `ros2 run` uses).
+# Build the workspace with colcon into build/ install/ log/ (the layout `ros2 run` and
+# `ros2 launch` use: config/, models/ and launch/ go to share/ of sculpt_msgs_py,
+# sculpt_policy and sculpt_bringup).
 colcon: setup
 	. $(VENV)/bin/activate && AMENT_PREFIX_PATH=$$VIRTUAL_ENV CMAKE_PREFIX_PATH=$$VIRTUAL_ENV colcon build
 

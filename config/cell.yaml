@@ -45,27 +45,31 @@ camera_model:                 # Intel RealSense D415 depth at 640x480
   noise_at_1m: 0.002          # depth noise std (m) at 1 m, growing with range squared
   grazing_dropout_deg: 75.0   # surfaces seen more obliquely than this give no depth
 
+# Four D415s as realsense-ros 4.x publishes them when started with camera_namespace:=camN
+# camera_name:=camN pointcloud.enable:=true align_depth.enable:=false (README, "Real cameras"):
+# topic /camN/camN/depth/color/points in camN_depth_optical_frame. With align_depth.enable:=true
+# the clouds come in camN_color_optical_frame: set frame_id so, and calibrate that frame.
 cameras:
   - name: cam1
-    topic: /cam1/camera/depth/color/points
+    topic: /cam1/cam1/depth/color/points
     frame_id: cam1_depth_optical_frame
     extrinsics:   # base <- optical frame (z forward, x right, y down)
       position: [0.8970, 0.2970, 0.4800]
       orientation: [-0.347673, -0.839356, 0.386049, 0.159907]   # x, y, z, w
   - name: cam2
-    topic: /cam2/camera/depth/color/points
+    topic: /cam2/cam2/depth/color/points
     frame_id: cam2_depth_optical_frame
     extrinsics:   # base <- optical frame (z forward, x right, y down)
       position: [0.3030, 0.2970, 0.4800]
       orientation: [-0.347673, 0.839356, -0.386049, 0.159907]   # x, y, z, w
   - name: cam3
-    topic: /cam3/camera/depth/color/points
+    topic: /cam3/cam3/depth/color/points
     frame_id: cam3_depth_optical_frame
     extrinsics:   # base <- optical frame (z forward, x right, y down)
       position: [0.3030, -0.2970, 0.4800]
       orientation: [-0.839356, 0.347673, -0.159907, 0.386049]   # x, y, z, w
   - name: cam4
-    topic: /cam4/camera/depth/color/points
+    topic: /cam4/cam4/depth/color/points
     frame_id: cam4_depth_optical_frame
     extrinsics:   # base <- optical frame (z forward, x right, y down)
       position: [0.8970, -0.2970, 0.4800]

@@ -13,6 +13,8 @@ fake_hardware:
     bag: ""                     # replay mode: a rosbag2 directory
     camera_resolution: ""       # "" = cell.yaml's camera_model; or a D415 depth mode: 640x480 | 848x480 | 424x240
     camera_max_range: 0.0       # m, like realsense-ros threshold_filter.max_distance (<= 0: cell.yaml's)
-    organized: true             # true: H x W with NaN holes; false: valid points only (realsense-ros default)
+    organized: true             # true: H x W (realsense-ros pointcloud.ordered_pc); false: valid points only (realsense-ros default)
+    invalid_depth: zero         # organised clouds: a pixel without depth is (0,0,0) as realsense-ros writes it | nan
+    align_depth: false          # true: clouds in camN_color_optical_frame, as with realsense-ros align_depth.enable
     hardware_service: /sim/hardware
     muted_cameras: ""           # fault drills: e.g. "cam2,cam3" stop publishing (settable live)

@@ -15,3 +15,4 @@ gripper_driver:
     squeeze_topic: /sculpt/squeezed  # each squeeze (measured pose + width), for follow-mode simulators
     command_timeout: 60.0        # s per hardware command
     estop_release: true          # after an e-stop: open the fingers and lift straight up off the clay
+    diagnostics_period: 1.0      # s between /diagnostics messages (backend, e-stop, gripper)

@@ -11,3 +11,8 @@ policy_server:
     device: cpu                  # cpu | cuda
     torch_threads: 1             # share the CPU with the other nodes
     warmup: true
+    diagnostics_period: 1.0      # s between /diagnostics messages (policies, latency, requests)
+    latency_window: 100          # latency p50 over this many answered requests
+    latency_warn: 1.0            # s: p50 above -> WARN
+    latency_error: 10.0          # s: p50 above -> ERROR
+    rejection_window: 60.0       # s: WARN while a request was rejected (ERROR: a prediction failed) within it

@@ -7,8 +7,10 @@ from sensor_msgs.msg import PointCloud2, PointField
 
 from sculpt_msgs_py.conventions import wrap_yaw
 from sculpt_msgs_py.grasp import grasp_to_vector, vector_to_grasp
-from sculpt_msgs_py.point_cloud2 import (arrays_to_cloud, cloud_to_arrays, ns_to_stamp,
+from sculpt_msgs_py.point_cloud2 import (arrays_to_cloud, check_layout, cloud_to_arrays,
+                                         decode_points, ns_to_stamp, realsense_cloud,
                                          stamp_to_ns)
+from sculpt_msgs_py.realsense import optical_frame, points_topic
 
 
 def _cloud(n=100, seed=0, rgb=True):
@@ -40,6 +42,46 @@ def test_round_trip_without_colour_and_organized():
 def test_realsense_rgb_byte_order_is_b_g_r():
     msg = arrays_to_cloud(np.zeros((1, 3)), "cam", 0, rgb=np.array([[10, 20, 30]], np.uint8))
     assert bytes(msg.data[12:16]) == bytes([30, 20, 10, 0])
+
+
+def _realsense_bytes(points):
+    """A cloud byte by byte as realsense-ros 4.x writes it (independent of our encoder):
+    x, y, z float32 at 0/4/8, 4 bytes unused, rgb at 16 as b, g, r, 0; point_step 20."""
+    out = bytearray()
+    for (x, y, z), (r, g, b) in points:
+        out += np.array([x, y, z], "<f4").tobytes() + bytes(4) + bytes([b, g, r, 0])
+    return bytes(out)
+
+
+def test_realsense_layout_organised_with_zero_holes_both_ways():
+    xyz = np.array([[0.1, 0.2, 0.5], [np.nan] * 3, [-0.1, 0.0, 0.6], [0.0, 0.1, 0.7]],
+                   np.float32)
+    rgb = np.array([[10, 20, 30], [0, 0, 0], [40, 50, 60], [70, 80, 90]], np.uint8)
+    msg = realsense_cloud(xyz, rgb, "cam1_depth_optical_frame", 7, width=2)
+    assert (msg.width, msg.height, msg.point_step, msg.row_step) == (2, 2, 20, 40)
+    assert [(f.name, f.offset) for f in msg.fields] == [("x", 0), ("y", 4), ("z", 8),
+                                                        ("rgb", 16)]
+    expected = [(p, c) for p, c in zip(np.nan_to_num(xyz).tolist(), rgb.tolist())]
+    assert bytes(msg.data) == _realsense_bytes(expected)      # the hole is (0, 0, 0)
+    raw = PointCloud2(height=2, width=2, point_step=20, row_step=40, is_bigendian=False,
+                      fields=msg.fields, data=_realsense_bytes(expected))
+    for cloud in (msg, raw):
+        out = cloud_to_arrays(cloud)
+        np.testing.assert_array_equal(out.xyz, xyz[[0, 2, 3]])      # the zero hole dropped
+        np.testing.assert_array_equal(out.rgb, rgb[[0, 2, 3]])
+    nan_holes = realsense_cloud(xyz, rgb, "cam", 7, width=2, invalid="nan")
+    assert np.isnan(decode_points(nan_holes)[0][1]).all()
+    unordered = realsense_cloud(xyz, rgb, "cam", 7)
+    assert (unordered.width, unordered.height) == (3, 1)
+    check_layout(msg)
+    with pytest.raises(ValueError, match="invalid must be"):
+        realsense_cloud(xyz, rgb, "cam", 7, width=2, invalid="inf")
+
+
+def test_realsense_names():
+    assert points_topic("cam2") == "/cam2/cam2/depth/color/points"
+    assert optical_frame("cam2") == "cam2_depth_optical_frame"
+    assert optical_frame("cam2", align_depth=True) == "cam2_color_optical_frame"
 
 
 def test_nan_and_inf_points_dropped_with_their_colour():

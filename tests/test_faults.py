@@ -14,7 +14,7 @@ from cell_graph import hardware_state, launch_graph, launch_node, sculpt, start_
 from sculpt_robot.bag import episode_states, is_finished, read_episode
 
 pytestmark = [pytest.mark.ros, pytest.mark.fault]
-CAMERAS = [f"/cam{i}/camera/depth/color/points" for i in range(1, 5)]
+CAMERAS = [f"/cam{i}/cam{i}/depth/color/points" for i in range(1, 5)]
 # Short timeouts so that each fault shows within seconds.
 LOOP = ["-p", "execute_stall_timeout:=6.0", "-p", "policy_ping_timeout:=3.0",
         "-p", "predict_timeout:=15.0", "-p", "capture_timeout:=5.0"]
@@ -58,9 +58,9 @@ def test_camera_unplugged_mid_episode_aborts_naming_it(launch, ros_client):
     assert 1 <= res.result.grasps_executed < 6 and res.result.chamfer > 0
 
 
-def test_camera_unplugged_fused_around_by_default(launch, ros_client):
+def test_camera_unplugged_fused_around_when_min_cameras_allows(launch, ros_client):
     launch_graph(launch, ["-p", "camera_rate:=2.0", "-p", "muted_cameras:=cam3"],
-                 sculpt_loop=LOOP)
+                 sculpt_loop=LOOP, cloud_fusion=["-p", "min_cameras:=3"])
     result, feedback = sculpt(ros_client, "x", 2)
     assert result.success and result.grasps_executed == 2
 

@@ -245,13 +245,13 @@ def test_cloud_fusion_fuzzed_camera_clouds_and_captures_then_fuses(launch, ros_c
                                ros_args=["-p", "max_capture_timeout:=3.0",
                                          "-p", "camera_timeout:=3.0"]))
     capture = ros_client.service(CaptureCloud, "/sculpt/capture", timeout=60)
-    pub = ros_client.node.create_publisher(PointCloud2, "/cam4/camera/depth/color/points",
+    pub = ros_client.node.create_publisher(PointCloud2, "/cam4/cam4/depth/color/points",
                                            qos_profile_sensor_data)
     # The 80 MB cloud goes out reliably (a reliable writer matches the best-effort reader): with
     # four 10 Hz camera streams filling the shared-memory segments, best-effort lost it for
     # tens of seconds on loaded cores.
     reliable = ros_client.node.create_publisher(
-        PointCloud2, "/cam4/camera/depth/color/points",
+        PointCloud2, "/cam4/cam4/depth/color/points",
         QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
     time.sleep(1.0)
     # Five million points (80 MB: sent until seen), dropped by the size limit.

@@ -31,7 +31,7 @@ def test_unknown_goal_aborts_with_a_reason(launch, ros_client):
 
 
 def test_recorded_episode_replays_through_the_graph(launch, ros_client):
-    states, _ = episode_states(FIXTURE, [f"/cam{i}/camera/depth/color/points"
+    states, _ = episode_states(FIXTURE, [f"/cam{i}/cam{i}/depth/color/points"
                                          for i in range(1, 5)])
     recorded = [cloud_to_arrays(s["fused"], False).xyz for s in states]
     assert len(recorded) == 3

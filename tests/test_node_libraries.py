@@ -10,7 +10,9 @@ import pytest
 from sculpt_msgs_py.cell_config import load_cell
 from sculpt_msgs_py.grasp import vector_to_grasp
 from sculpt_msgs_py.point_cloud2 import arrays_to_cloud, cloud_to_arrays
+from sculpt_msgs_py.diagnostics import ERROR, OK, WARN
 from sculpt_perception.capture import wait_for_group
+from sculpt_perception.ingest import IngestStats
 from sculpt_perception.sync import CloudSynchronizer
 from sculpt_robot.bag import GOAL_TOPIC, GRASP_TOPIC, is_finished, read_episode
 from sculpt_robot.recorder import EpisodeRecorder
@@ -79,6 +81,46 @@ def test_capture_times_out_with_the_reason():
     sync.add("b", 9 * S, "stale", clock())
     wait = wait_for_group(sync, 10 * S, 0.3, "fuse_others", clock, 1.0)
     assert wait.group is None and "no camera clouds stamped after 10.000 s" in wait.reason
+
+
+def test_capture_short_of_min_cameras_waits_then_fails_with_the_reason():
+    clock = Clock()
+    sync = synchroniser(clock, names=("a", "b", "c"))
+    sync.add("a", 11 * S, "a", clock())
+    sync.add("b", 11 * S, "b", clock())
+    clock.t += 2 * S                               # c dead; a and b fresh again
+    sync.add("a", 12 * S, "a2", clock())
+    sync.add("b", 12 * S, "b2", clock())
+    t0 = time.monotonic()
+    short = wait_for_group(sync, 10 * S, 0.3, "fuse_others", clock, 1.0, min_cameras=3)
+    assert time.monotonic() - t0 >= 0.29 and short.group is None     # waited for c
+    assert short.reason == ("only 2 of 3 cameras (a, b; missing: c), fewer than "
+                            "min_cameras=3")
+    enough = wait_for_group(sync, 10 * S, 0.3, "fuse_others", clock, 1.0, min_cameras=2)
+    assert enough.group.members == {"a": "a2", "b": "b2"} and enough.group.missing == ["c"]
+
+
+def test_ingest_counts_every_frame_it_does_not_fuse():
+    stats = IngestStats({"cam1": "/cam1/cam1/depth/color/points"})
+    for seq, t in ((1, 0.0), (2, 0.1), (5, 0.4), (9, 0.8), (10, 0.9)):  # 3 and 2 skipped
+        stats.taken("cam1", int(t * S), seq)
+        stats.stored("cam1", int(t * S))
+    stats.used("cam1", int(0.9 * S), 1234)            # the other 4 taken ones superseded
+    stats.malformed("cam1", "row_step too small")
+    totals = stats.totals()["cam1"]
+    assert totals == {"published": 10, "taken": 5, "used": 1, "skipped": 5, "superseded": 4,
+                      "malformed": 1}
+    (status,) = stats.statuses("cloud_fusion", int(1.0 * S))
+    assert status.level == OK and status.values["rate_hz"] == pytest.approx(10.0)
+    assert status.values["dropped"] == 10 and status.values["points_after_crop"] == 1234
+    stats.taken("cam1", int(1.0 * S), 3)              # the camera driver restarted; 1, 2 lost
+    assert stats.totals()["cam1"]["published"] == 13
+    assert stats.totals()["cam1"]["skipped"] == 7
+    late = stats.statuses("cloud_fusion", int(3.5 * S))[0]      # silent for 2.5 s
+    assert late.level == WARN and "last cloud 2.5 s ago" in late.message
+    assert stats.statuses("cloud_fusion", int(9 * S))[0].level == ERROR
+    never = IngestStats({"cam2": "/cam2/cam2/depth/color/points"}).statuses("n", S)[0]
+    assert never.level == ERROR and "no cloud received on /cam2/cam2" in never.message
 
 
 def test_recorder_writes_goal_states_grasps_and_repairs_what_a_crash_left(tmp_path):

@@ -14,6 +14,7 @@
   <exec_depend>sculpt_policy</exec_depend>
   <exec_depend>sculpt_robot</exec_depend>
   <exec_depend>sculpt_sim</exec_depend>
+  <exec_depend>sculpt_bringup</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>

@@ -1,6 +1,13 @@
+import sys
+from pathlib import Path
+
 from setuptools import find_packages, setup
 
 package_name = "sculpt_msgs_py"
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from share_files import repository_files  # noqa: E402  (a build helper, one copy)
+
 
 setup(
     name=package_name,
@@ -9,6 +16,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
+        # cell.yaml, node parameters, goals/, policy/, Fast DDS
+        *repository_files(package_name, HERE, "config"),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

@@ -21,6 +21,7 @@ setup(
             "cloud_fusion = sculpt_perception.cloud_fusion_node:main",
             "sculpt-calibrate = sculpt_perception.calibration:main",
             "sculpt-bench-fusion = sculpt_perception.bench:main",
+            "sculpt-bench-ingest = sculpt_perception.bench_ingest:main",
         ],
     },
 )

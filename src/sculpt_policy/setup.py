@@ -1,6 +1,13 @@
+import sys
+from pathlib import Path
+
 from setuptools import find_packages, setup
 
 package_name = "sculpt_policy"
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "sculpt_msgs_py"))
+from share_files import repository_files  # noqa: E402  (a build helper, one copy)
+
 
 setup(
     name=package_name,
@@ -9,6 +16,9 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
+        # the shipped checkpoints: what loading reads, and how they were trained
+        *repository_files(package_name, HERE, "models",
+                          ("*/config.json", "*/model.safetensors", "*/train_log.csv")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

@@ -27,13 +27,13 @@ from .sim_graph import SimGraph
 
 def run_cell_demo(goals, max_grasps: int, policy: str, out: Path, timeout: float = 900.0,
                   overrides: dict | None = None, echo_logs: bool = False,
-                  bringup: str = "bringup_sim.yaml") -> dict:
+                  bringup: str = "sim_cell") -> dict:
     from std_srvs.srv import Trigger
 
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.monotonic()
     log = open(out / "cell.log", "w")
-    cell = SimGraph("sculpt_demo", overrides, log, echo=echo_logs, config=bringup)
+    cell = SimGraph("sculpt_demo", overrides, log, echo=echo_logs, launch=bringup)
     results = {"goals": {}, "policy": policy}
     try:
         print("[demo] starting the simulated cell (fake_hardware, cloud_fusion, "
@@ -99,9 +99,9 @@ def main(argv=None) -> None:
     parser.add_argument("--policy", default="compact")
     parser.add_argument("--out", type=Path, default=Path("out/demo"))
     parser.add_argument("--logs", action="store_true", help="echo node logs to the console")
-    parser.add_argument("--bringup", default="bringup_sim.yaml",
-                        help="the cell to bring up, e.g. bringup_franky_sim.yaml (the real "
-                             "driver against a simulated Franka)")
+    parser.add_argument("--bringup", default="sim_cell", metavar="LAUNCH",
+                        help="the launch file of the cell to bring up: sim_cell, or "
+                             "franky_sim_cell (the real driver against a simulated Franka)")
     args = parser.parse_args(argv)
     results = run_cell_demo(args.goals, args.max_grasps, args.policy, args.out,
                             echo_logs=args.logs, bringup=args.bringup)

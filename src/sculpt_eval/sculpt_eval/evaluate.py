@@ -6,7 +6,7 @@
 Each policy (spec as for policy_server: a checkpoint dir, heuristic[:mode], vinn:ckpt:data;
 ``{shape}`` in a spec is replaced by the shape, for single-goal policies) sculpts each shape
 from a fresh block N times (seeds recorded) through the loop library (sculpt_robot.loop; the
-same loop the ROS node runs), or with ``--ros`` through the whole ROS graph (bringup_sim:
+same loop the ROS node runs), or with ``--ros`` through the whole ROS graph (sim_cell launch file:
 cameras -> cloud_fusion -> policy_server -> gripper_driver, sculpt_loop's action; slower).
 Without --policy: the five policies of the paper's tables (DEFAULT_POLICIES). The demonstrations themselves are scored
 as the "demo" row, and the noise floor (two samplings of one surface) is reported.
@@ -26,9 +26,10 @@ from tqdm import tqdm
 
 from sculpt_msgs_py.cell_config import GraspRejected
 from sculpt_msgs_py.goals import load_goal
+from sculpt_msgs_py.paths import model_path
 from sculpt_policy.demo_files import SHAPE_DIRS, read_demos
 from sculpt_policy.metrics import all_metrics
-from sculpt_policy.registry import make_predictor, resolve_model_path
+from sculpt_policy.registry import make_predictor
 from sculpt_robot import loop
 from sculpt_sim.expert import demonstration
 from sculpt_sim.simulated_cell import SimulatedCell
@@ -227,7 +228,7 @@ def main(argv=None) -> None:
     final_shapes_png({s: results.get(s, {}) for s in args.shapes}, goals,
                      args.out / "final_shapes.png")
     try:
-        tsne_png(resolve_model_path(args.tsne), [d for d in demos if d.shape == SHAPE_DIRS["x"]],
+        tsne_png(model_path(args.tsne), [d for d in demos if d.shape == SHAPE_DIRS["x"]],
                  args.out / "tsne.png")
     except (FileNotFoundError, ValueError) as exc:
         print(f"no t-SNE: {exc}")

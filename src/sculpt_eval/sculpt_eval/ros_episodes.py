@@ -1,6 +1,6 @@
 """Evaluation episodes through the ROS graph (``sculpt-eval --ros``): the simulated cell is
-brought up once (bringup_sim.yaml) with every evaluated policy on policy_server, and each
-episode is a Sculpt goal after a seeded /sim/reset. Records have the keys of the library
+brought up once (launch/sim_cell.launch.xml) with every evaluated policy on policy_server, and
+each episode is a Sculpt goal after a seeded /sim/reset. Records have the keys of the library
 episodes (evaluate.run_episode), so both kinds go into one results.json and one table."""
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """The simulated cell's ROS graph as a command-line tool sees it (sculpt-demo, sculpt-eval --ros):
-bringup_sim in child processes, a background rclpy node that keeps the loop's latched states,
+launch/sim_cell.launch.xml in child processes (bringup), a background rclpy node that keeps the loop's latched states,
 and Sculpt goals sent through the loop's action."""
 from __future__ import annotations
 
@@ -22,9 +22,9 @@ class SimGraph:
     cell.close(). ``states`` collects every state the loop publishes (clear it per goal)."""
 
     def __init__(self, name: str, overrides: dict | None, log_file, echo: bool = False,
-                 config: str = "bringup_sim.yaml"):
+                 launch: str = "sim_cell"):
         self.name = name
-        self.bringup = Bringup(config, overrides, log_file=log_file, echo=echo)
+        self.bringup = Bringup(launch, overrides, log_file=log_file, echo=echo)
         self.ros: BackgroundNode | None = None
         self.states: list[np.ndarray] = []
 

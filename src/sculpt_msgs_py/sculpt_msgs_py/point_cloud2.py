@@ -3,12 +3,17 @@
 Decoding reads the message buffer through a structured numpy view (np.frombuffer), so a
 307,200-point RealSense cloud decodes without any per-point Python.
 
-Decoding takes any little-endian layout (fields in any order, padding, row padding). The
-layout ``arrays_to_cloud`` writes: ``x, y, z`` float32 at offsets 0, 4, 8 and, when colour is
-given, ``rgb`` at offset 12 as a float32 whose bytes are b, g, r, 0 (the uint32 0x00RRGGBB
-reinterpreted), point_step 16. (realsense-ros 4.x publishes rgb at offset 16 with point_step
-20; the decoder reads both.) A cloud that declares a field name twice is refused: which of the
-two a reader would take is undefined.
+Decoding takes any little-endian layout (fields in any order, padding, row padding). Two
+layouts are written:
+- ``arrays_to_cloud`` (our own clouds: fused, goals): ``x, y, z`` float32 at offsets 0, 4, 8
+  and, when colour is given, ``rgb`` at offset 12 as a float32 whose bytes are b, g, r, 0 (the
+  uint32 0x00RRGGBB reinterpreted), point_step 16;
+- ``realsense_cloud`` (what a camera publishes, sculpt_msgs_py.realsense): rgb at offset 16,
+  point_step 20, organised clouds with invalid depth as (0, 0, 0) (or NaN, as an option).
+``cloud_to_arrays`` drops both kinds of invalid point (non-finite and exactly (0, 0, 0): no
+real point sits at a camera's optical centre, nor is one of our base-frame clouds there).
+A cloud that declares a field name twice is refused: which of the two a reader would take is
+undefined.
 """
 from __future__ import annotations
 
@@ -103,13 +108,8 @@ def check_unique_fields(msg: PointCloud2) -> None:
         seen.add(f.name)
 
 
-def decode_points(msg: PointCloud2, with_rgb: bool = True
-                  ) -> tuple[np.ndarray, np.ndarray | None]:
-    """x, y, z as (N, 3) float32 and rgb as (N, 3) uint8 (or None), NaN/inf points kept.
-
-    For pipelines that filter anyway (a crop drops NaN, as every comparison with NaN is
-    false): they save the compaction pass. Validation is the same as ``cloud_to_arrays``.
-    """
+def _layout(msg: PointCloud2, with_rgb: bool):
+    """(records view, xyz fields, rgb field or None): every check of the layout, no copy."""
     check_unique_fields(msg)
     fields = {axis: _field_dtype(msg, axis, (PointField.FLOAT32,), required=True)
               for axis in "xyz"}
@@ -118,7 +118,23 @@ def decode_points(msg: PointCloud2, with_rgb: bool = True
     names = {"x": "<f4", "y": "<f4", "z": "<f4"}
     if rgb_field is not None:
         names["rgb"] = "<u4"
-    records = point_records(msg, names)
+    return point_records(msg, names), fields, rgb_field
+
+
+def check_layout(msg: PointCloud2, with_rgb: bool = True) -> None:
+    """ValueError if ``decode_points`` would refuse the cloud; microseconds, as nothing is
+    copied (a node can validate every cloud on arrival and decode only those it uses)."""
+    _layout(msg, with_rgb)
+
+
+def decode_points(msg: PointCloud2, with_rgb: bool = True
+                  ) -> tuple[np.ndarray, np.ndarray | None]:
+    """x, y, z as (N, 3) float32 and rgb as (N, 3) uint8 (or None), invalid points kept.
+
+    For pipelines that filter anyway (a crop drops NaN, as every comparison with NaN is
+    false): they save the compaction pass. Validation is the same as ``cloud_to_arrays``.
+    """
+    records, fields, rgb_field = _layout(msg, with_rgb)
     ox = fields["x"].offset
     step = int(msg.point_step)
     if step % 4 == 0 and ox % 4 == 0 and fields["y"].offset == ox + 4 \
@@ -144,17 +160,24 @@ def finite_mask(xyz: np.ndarray) -> np.ndarray:
         return np.isfinite(xyz[:, 0] + xyz[:, 1] + xyz[:, 2])
 
 
+def valid_mask(xyz: np.ndarray) -> np.ndarray:
+    """Finite and not (0, 0, 0), realsense-ros' mark of a pixel without depth."""
+    from .realsense import valid_depth
+    return valid_depth(xyz)
+
+
 def cloud_to_arrays(msg: PointCloud2, with_rgb: bool = True) -> CloudArrays:
-    """Decode x, y, z (and rgb if present and asked for); NaN/inf points are dropped.
+    """Decode x, y, z (and rgb if present and asked for); invalid points (NaN/inf, and
+    realsense-ros' (0, 0, 0)) are dropped.
 
     Raises ValueError naming the problem for big-endian data, missing, duplicated or mistyped
     x/y/z, fields outside point_step, data shorter than row_step*height, or row_step < width*point_step.
     """
     xyz, rgb = decode_points(msg, with_rgb)
-    finite = finite_mask(xyz)
-    if not finite.all():
-        xyz = np.compress(finite, xyz, axis=0)
-        rgb = None if rgb is None else np.compress(finite, rgb, axis=0)
+    valid = valid_mask(xyz)
+    if not valid.all():
+        xyz = np.compress(valid, xyz, axis=0)
+        rgb = None if rgb is None else np.compress(valid, rgb, axis=0)
     return CloudArrays(xyz=xyz, rgb=rgb, frame_id=msg.header.frame_id,
                        stamp_ns=stamp_to_ns(msg.header.stamp))
 
@@ -208,6 +231,59 @@ def arrays_to_cloud(xyz: np.ndarray, frame_id: str, stamp: Time | int | None = N
     msg.is_dense = bool(np.isfinite(xyz).all())
     data = array.array("B")
     data.frombytes(np.ascontiguousarray(buf).tobytes())
+    msg.data = data
+    return msg
+
+
+def realsense_cloud(xyz: np.ndarray, rgb: np.ndarray, frame_id: str,
+                    stamp: Time | int | None = None, width: int | None = None,
+                    invalid: str = "zero") -> PointCloud2:
+    """A camera cloud exactly as realsense-ros 4.x lays it out (see sculpt_msgs_py.realsense).
+
+    ``xyz`` (H*W, 3) in the optical frame with NaN where there is no depth, ``rgb`` (H*W, 3)
+    uint8. With ``width`` the cloud is organised (rows of ``width``; ``pointcloud.ordered_pc``)
+    and invalid pixels are written as ``invalid``: "zero" (realsense-ros) or "nan"; without it
+    only the valid points are kept (realsense-ros' default, unordered).
+    """
+    from .realsense import POINT_STEP, RGB_OFFSET
+    if invalid not in ("zero", "nan"):
+        raise ValueError(f"invalid must be 'zero' or 'nan', got {invalid!r}")
+    if not frame_id:
+        raise ValueError("a PointCloud2 needs a frame_id")
+    xyz = np.asarray(xyz, dtype=np.float32)
+    rgb = np.asarray(rgb)
+    if xyz.ndim != 2 or xyz.shape[1] != 3 or rgb.shape != xyz.shape:
+        raise ValueError(f"xyz and rgb must both have shape (N, 3), got {xyz.shape}, "
+                         f"{rgb.shape}")
+    valid = finite_mask(xyz)
+    if width:
+        if len(xyz) % width:
+            raise ValueError(f"{len(xyz)} points do not fill rows of {width}")
+        height = len(xyz) // width
+    else:
+        xyz, rgb = xyz[valid], rgb[valid]
+        width, height = len(xyz), 1
+    n = len(xyz)
+    words = np.zeros((n, POINT_STEP // 4), np.float32)
+    words[:, :3] = xyz
+    words[:, RGB_OFFSET // 4] = pack_rgb(rgb).view(np.float32)
+    if invalid == "zero" and n == len(valid):       # organised: holes are (0, 0, 0)
+        words[~valid, :3] = 0.0
+    msg = PointCloud2()
+    msg.header.frame_id = frame_id
+    if stamp is not None:
+        msg.header.stamp = ns_to_stamp(stamp) if isinstance(stamp, (int, np.integer)) else stamp
+    msg.height, msg.width = height, width
+    msg.fields = [PointField(name=a, offset=4 * i, datatype=PointField.FLOAT32, count=1)
+                  for i, a in enumerate("xyz")]
+    msg.fields.append(PointField(name="rgb", offset=RGB_OFFSET, datatype=PointField.FLOAT32,
+                                 count=1))
+    msg.is_bigendian = False
+    msg.point_step = POINT_STEP
+    msg.row_step = POINT_STEP * width
+    msg.is_dense = bool(np.isfinite(words[:, :3]).all())
+    data = array.array("B")
+    data.frombytes(words.tobytes())
     msg.data = data
     return msg
 

@@ -35,8 +35,12 @@ def run_node(make_node: Callable[[], Node], argv=None, threads: int = 4) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # start-up errors (bad parameters) end the process with a reason
-        print(f"[{getattr(node, 'get_name', lambda: 'node')()}] fatal: {exc}", file=sys.stderr)
-        code = 1
+        if node is not None and not rclpy.ok():
+            pass        # a callback caught mid-shutdown (SIGINT/SIGTERM): a clean exit
+        else:
+            print(f"[{getattr(node, 'get_name', lambda: 'node')()}] fatal: {exc}",
+                  file=sys.stderr)
+            code = 1
     finally:
         if node is not None:
             close = getattr(node, "close", None)

@@ -13,16 +13,17 @@ import time
 import numpy as np
 
 from sculpt_msgs_py.cell_config import CellConfig, load_cell
-from sculpt_msgs_py.point_cloud2 import arrays_to_cloud, cloud_to_arrays, decode_points
+from sculpt_msgs_py.point_cloud2 import cloud_to_arrays, decode_points, realsense_cloud
 
 from .colour import rgb_to_lab
 from .fusion import FusionConfig, crop_camera, fuse
 from .virtual_camera import box_surface_samples, cameras_from_cell, finger_boxes, stage_box
 
 
-def render_messages(cell: CellConfig, seed: int = 0):
+def render_messages(cell: CellConfig, seed: int = 0, invalid: str = "zero"):
     """Four organised 640x480 clouds of a green block on the stage, floor behind, fingers
-    parked beside the clay (in view: they must be cropped or colour-rejected)."""
+    parked beside the clay (in view: they must be cropped or colour-rejected), laid out as
+    realsense-ros publishes them (point_step 20, invalid depth as zeros)."""
     rng = np.random.default_rng(seed)
     stage = stage_box(cell)
     top = cell.stage.top_z
@@ -35,8 +36,8 @@ def render_messages(cell: CellConfig, seed: int = 0):
     msgs = []
     for i, cam in enumerate(cameras_from_cell(cell)):
         xyz, rgb = cam.render([stage, *fingers], pts, normals, colour, rng)
-        msgs.append(arrays_to_cloud(xyz, cam.frame_id, 1_000_000 + i, rgb=rgb,
-                                    organized_width=cam.model.width))
+        msgs.append(realsense_cloud(xyz, rgb, cam.frame_id, 1_000_000 + i,
+                                    width=cam.model.width, invalid=invalid))
     return msgs
 
 

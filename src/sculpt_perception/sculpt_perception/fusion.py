@@ -24,6 +24,7 @@ from scipy.spatial import cKDTree
 
 from sculpt_msgs_py.cell_config import (BasePlaneConfig, Camera, CellConfig, CropConfig,
                                         DownsampleConfig, OutlierConfig, load_cell)
+from sculpt_msgs_py.realsense import valid_depth
 from sculpt_msgs_py.transforms import apply
 
 from .colour import ColourRule
@@ -86,7 +87,8 @@ def crop_camera(xyz_cam: np.ndarray, rgb: np.ndarray | None, camera: Camera,
                 crop: CropConfig, stamp_ns: int = 0) -> CameraPoints:
     """Step 1 for one camera: sphere crop in the camera frame, then transform to base.
 
-    NaN points fail every comparison and so drop out here without a separate pass.
+    NaN points fail every comparison and so drop out here without a separate pass; so do
+    realsense-ros' (0, 0, 0) holes, the optical centre lying outside the stage sphere.
     """
     if rgb is None:
         raise FusionError(f"camera {camera.name}: cloud has no rgb field; the colour step "
@@ -99,9 +101,10 @@ def crop_camera(xyz_cam: np.ndarray, rgb: np.ndarray | None, camera: Camera,
         with np.errstate(invalid="ignore"):
             keep = np.einsum("ij,ij->i", xyz_cam, xyz_cam) - 2 * (xyz_cam @ centre) \
                 < np.float32(crop.sphere_radius ** 2 - centre @ centre)
+        if centre @ centre < crop.sphere_radius ** 2:      # a camera inside its own crop
+            keep &= valid_depth(xyz_cam)
     else:
-        with np.errstate(invalid="ignore"):
-            keep = np.isfinite(xyz_cam[:, 0] + xyz_cam[:, 1] + xyz_cam[:, 2])
+        keep = valid_depth(xyz_cam)
     idx = np.flatnonzero(keep)
     return CameraPoints(xyz=apply(t, xyz_cam[idx]), rgb=rgb[idx], stamp_ns=stamp_ns)
 

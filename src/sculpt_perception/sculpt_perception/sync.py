@@ -39,14 +39,17 @@ class CloudSynchronizer:
         self._latest: dict[str, Entry] = {}
         self.changed = threading.Condition()
 
-    def add(self, name: str, stamp_ns: int, data, received_ns: int) -> None:
+    def add(self, name: str, stamp_ns: int, data, received_ns: int) -> bool:
+        """Keep the cloud if it is the camera's newest; False when an older one was ignored."""
         if name not in self.names:
             raise KeyError(name)
         with self.changed:
             old = self._latest.get(name)
-            if old is None or stamp_ns >= old.stamp_ns:
+            stored = old is None or stamp_ns >= old.stamp_ns
+            if stored:
                 self._latest[name] = Entry(stamp_ns, received_ns, data)
             self.changed.notify_all()
+            return stored
 
     def dead(self, now_ns: int) -> list[str]:
         with self.changed:     # an RLock: group() calls dead_locked() while holding it

@@ -23,13 +23,13 @@ import numpy as np
 import torch
 
 from sculpt_msgs_py.cell_config import load_cell
+from sculpt_msgs_py.paths import model_path
 
 from .checkpoint import save_checkpoint
 from .checkpoint_predictor import CheckpointPredictor
 from .normalizer import MinMaxNormalizer
 from .policy import SculptDiffPolicy
 from .policy_config import PolicyConfig
-from .registry import resolve_model_path
 from .synthetic import synthetic_clouds
 from .train import load_config
 
@@ -164,10 +164,10 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     if args.quality:
-        sampler_quality(resolve_model_path("models/compact"), args.quality)
+        sampler_quality(model_path("models/compact"), args.quality)
         return
     tmp = Path(tempfile.mkdtemp())
-    shipped = resolve_model_path("models/compact")
+    shipped = model_path("models/compact")
     compact_ckpt = shipped if (shipped / "config.json").exists() else random_checkpoint(
         "compact", tmp)
     paper_ckpt = random_checkpoint("paper", tmp)

@@ -6,17 +6,8 @@
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 from sculpt_msgs_py.cell_config import CellConfig, load_cell
-from sculpt_msgs_py.paths import config_dir
-
-
-def resolve_model_path(spec: str) -> Path:
-    path = Path(spec).expanduser()
-    if path.is_absolute() or path.exists():
-        return path
-    return config_dir().parent / path      # relative to the repository (models/...)
+from sculpt_msgs_py.paths import model_path
 
 
 def make_predictor(spec: str, device: str = "cpu", cell: CellConfig | None = None):
@@ -30,10 +21,10 @@ def make_predictor(spec: str, device: str = "cpu", cell: CellConfig | None = Non
         if not sep:
             raise ValueError(f"policy {spec!r}: vinn needs vinn:<checkpoint>:<dataset>")
         from .vinn import VINNPolicy
-        return VINNPolicy(resolve_model_path(ckpt), resolve_model_path(data),
+        return VINNPolicy(model_path(ckpt), model_path(data),
                           centre_xy=(cell or load_cell()).stage.centre)
     from .checkpoint_predictor import CheckpointPredictor
-    path = resolve_model_path(spec)
+    path = model_path(spec)
     if not (path / "config.json").is_file():
         raise ValueError(f"policy {spec!r}: no checkpoint at {path} (and not a baseline name)")
     return CheckpointPredictor(path, device=device)

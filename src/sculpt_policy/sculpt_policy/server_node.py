@@ -11,11 +11,18 @@ driver enforces) are returned: a non-finite or out-of-limit grasp answers succes
 the limit. The response's ``policy_points`` advertises how many points the policy samples from
 each cloud. The node keeps serving after any failure; predictions run in their own callback
 group, so it stays responsive meanwhile.
+
+/diagnostics (every ``diagnostics_period``): ``policy_server: policies`` (names, default,
+device), ``policy_server: latency`` (p50 of the last ``latency_window`` answered requests, WARN
+above ``latency_warn``, ERROR above ``latency_error``), ``policy_server: requests`` (answered,
+rejected and failed counts; WARN while a request was rejected in the last
+``rejection_window`` s, ERROR while a prediction failed in it). Pings are not requests.
 """
 from __future__ import annotations
 
 import math
 import threading
+import time
 
 import numpy as np
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -24,6 +31,9 @@ from sculpt_msgs.srv import PredictGrasps
 from visualization_msgs.msg import Marker, MarkerArray
 
 from sculpt_msgs_py.cell_config import GraspRejected, load_cell
+from sculpt_msgs_py.diagnostics import (OK, LatencyWindow, RateMeter, Status, level_above,
+                                        worst)
+from sculpt_msgs_py.diagnostics_ros import attach_diagnostics
 from sculpt_msgs_py.grasp import grasp_to_vector, vector_to_grasp
 from sculpt_msgs_py.point_cloud2 import checked_xyz
 from sculpt_msgs_py.runtime import run_node
@@ -67,11 +77,27 @@ class PolicyServer(Node):
         threads = p("torch_threads", 1).value
         warmup = p("warmup", True).value
         service = p("service", "/sculpt/predict_grasps").value
+        diagnostics_period = p("diagnostics_period", 1.0).value
+        self.latency_warn = p("latency_warn", 1.0).value
+        self.latency_error = p("latency_error", 10.0).value
+        latency_window = p("latency_window", 100).value
+        rejection_window = p("rejection_window", 60.0).value
         if self.min_points < 1 or self.max_points < self.min_points:
             raise ValueError("parameters min_points/max_points: need 1 <= min_points <= "
                              "max_points")
         if not self.max_coordinate > 0:
             raise ValueError(f"parameter max_coordinate must be > 0, got {self.max_coordinate}")
+        if not 0 < self.latency_warn <= self.latency_error:
+            raise ValueError("parameters latency_warn/latency_error: need 0 < latency_warn <= "
+                             "latency_error")
+        if latency_window < 1 or not rejection_window > 0:
+            raise ValueError("parameters latency_window (>= 1) / rejection_window (> 0 s) out "
+                             "of range")
+        self.device = device
+        self.latency = LatencyWindow(latency_window)        # answered requests only
+        self.rejections = RateMeter(rejection_window)       # bad requests
+        self.failures = RateMeter(rejection_window)         # the model raised
+        self.last_rejection = self.last_failure = ""
         import torch
         torch.set_num_threads(max(1, threads))
         self.predictors = {}
@@ -92,6 +118,7 @@ class PolicyServer(Node):
         self._lock = threading.Lock()
         self.create_service(PredictGrasps, service, self.predict,
                             callback_group=MutuallyExclusiveCallbackGroup())
+        attach_diagnostics(self, self.diagnostics, diagnostics_period)
         points = {n: self.policy_points(n) or "all" for n in self.predictors}
         self.get_logger().info(f"serving {sorted(self.predictors)} (default {self.default}) "
                                f"on {service}; points sampled per cloud: {points}")
@@ -107,6 +134,7 @@ class PolicyServer(Node):
             self.get_logger().info(f"warmed up {name}: {t * 1000:.0f} ms")
 
     def predict(self, request, response):
+        started = time.monotonic()
         name = request.policy or self.default
         if not request.state.data and not request.goal.data and not request.state.width:
             # A ping (the loop asks before each queued grasp whether the server is alive).
@@ -144,11 +172,15 @@ class PolicyServer(Node):
             response.grasps = [vector_to_grasp(g) for g in grasps]
         except RequestError as exc:
             response.success, response.message = False, str(exc)
+            self.rejections.add(time.monotonic_ns())
+            self.last_rejection = str(exc)
             self.get_logger().warning(f"rejected request: {exc}", throttle_duration_sec=2.0)
             return response
         except Exception as exc:       # a failing model must not take the server down
             response.success, response.message = False, f"prediction failed: {exc}"
             response.grasps = []
+            self.failures.add(time.monotonic_ns())
+            self.last_failure = response.message
             self.get_logger().error(response.message)
             return response
         response.success = True
@@ -156,7 +188,39 @@ class PolicyServer(Node):
         response.done = bool(pred.done)
         response.inference_time = float(pred.inference_time)
         self.markers.publish(self._markers(grasps, request.state.header))
+        self.latency.add(time.monotonic() - started)
         return response
+
+    def diagnostics(self) -> list[Status]:
+        name, now = self.get_name(), time.monotonic_ns()
+        policies = Status(f"{name}: policies", OK,
+                          f"serving {', '.join(self.predictors)} (default {self.default})",
+                          {"policies": list(self.predictors), "default_policy": self.default,
+                           "device": self.device}, self.device)
+        p50 = self.latency.p50()
+        latency = Status(
+            f"{name}: latency",
+            OK if not len(self.latency) else level_above(p50, self.latency_warn,
+                                                         self.latency_error),
+            f"p50 {p50 * 1000:.0f} ms over the last {len(self.latency)} answers"
+            if len(self.latency) else "no request answered yet",
+            {"p50": p50, "samples": len(self.latency), "window": self.latency.size,
+             "warn": self.latency_warn, "error": self.latency_error}, self.device)
+        rejected, failed = self.rejections.count(now), self.failures.count(now)
+        window = self.rejections.window_s
+        message = f"{self.latency.count} answered"
+        if failed:
+            message += f"; {failed} failed in the last {window:g} s: {self.last_failure}"
+        if rejected:
+            message += f"; {rejected} rejected in the last {window:g} s: {self.last_rejection}"
+        requests = Status(
+            f"{name}: requests",
+            worst(level_above(rejected, 0, math.inf), level_above(failed, 0, 0)), message,
+            {"answered": self.latency.count, "rejected": self.rejections.total,
+             "failed": self.failures.total, "rejected_recent": rejected,
+             "failed_recent": failed, "window_s": window, "last_rejection": self.last_rejection,
+             "last_failure": self.last_failure}, self.device)
+        return [policies, latency, requests]
 
     def _markers(self, grasps, header) -> MarkerArray:
         out = MarkerArray(markers=[Marker(action=Marker.DELETEALL, header=header)])

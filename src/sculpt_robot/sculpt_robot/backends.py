@@ -42,6 +42,11 @@ class RosHardwareBackend:
                                               callback_group=callback_group)
         self.service, self.timeout = service, timeout
 
+    @property
+    def connected(self) -> bool:
+        """The hardware service is up (for diagnostics; commands wait for it themselves)."""
+        return self.client.service_is_ready()
+
     def _wait(self, future, what: str, timeout: float):
         from sculpt_msgs_py.runtime import wait_future
         try:

@@ -3,7 +3,7 @@
 Messages are serialised with rclpy's own CDR serialisation, so what is in the bag is exactly
 what crossed DDS; rosbags supplies the rosbag2 container and the message definitions.
 Topics of an episode:
-  /<cam>/camera/depth/color/points   sensor_msgs/PointCloud2  camera clouds (one set per state)
+  /<cam>/<cam>/depth/color/points   sensor_msgs/PointCloud2  camera clouds (one set per state)
   /sculpt/clay_cloud                 sensor_msgs/PointCloud2  fused cloud of each state
   /sculpt/goal_cloud                 sensor_msgs/PointCloud2  the goal
   /sculpt/executed_grasp             sculpt_msgs/Grasp        each grasp, after it is executed

@@ -1,7 +1,10 @@
-"""bringup: start the whole cell from a config, each node its own process, logs prefixed by
-node, clean shutdown on Ctrl-C (SIGINT to every node, SIGKILL after a grace period).
+"""bringup: start the cell from a launch file, as `ros2 launch` would (launch_xml.py reads the
+file), each node its own process, logs prefixed by node, clean shutdown on Ctrl-C (SIGINT to
+every node, SIGKILL after a grace period). Includes it cannot run (realsense-ros' rs_launch.py)
+are printed with the ros2 launch command that starts them.
 
-    bringup [--config bringup_sim.yaml] [-p NODE:NAME:=VALUE ...]
+    bringup [--launch sim_cell] [-p NODE:NAME:=VALUE ...] [ARG:=VALUE ...]
+    bringup --launch real_cell cam1_serial:=... cam2_serial:=... cam3_serial:=... cam4_serial:=...
 """
 from __future__ import annotations
 
@@ -15,61 +18,81 @@ import threading
 import time
 from pathlib import Path
 
-import yaml
+from sculpt_msgs_py.paths import launch_path, repository_root
 
-from sculpt_msgs_py.paths import config_path
+from .launch_xml import read_launch
 
 
 def find_executable(package: str, executable: str) -> str:
-    """The console script next to this Python (venv), on PATH, or in a colcon install."""
+    """Running from the source tree (the venv): the console script next to this Python, so a
+    sourced older install/ is never started instead. Else where ros2 run finds it
+    (lib/<package>/ of the install that has the package in the ament index), else on PATH."""
     here = Path(sys.executable).parent / executable
+    if repository_root() is not None and here.exists():
+        return str(here)
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+    try:
+        installed = Path(get_package_prefix(package)) / "lib" / package / executable
+        if installed.is_file():
+            return str(installed)
+    except (PackageNotFoundError, OSError):     # OSError: $AMENT_PREFIX_PATH unset
+        pass
     if here.exists():
         return str(here)
     found = shutil.which(executable)
     if found:
         return found
-    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-        candidate = Path(prefix) / "lib" / package / executable
-        if candidate.exists():
-            return str(candidate)
     raise FileNotFoundError(f"executable {executable} of {package} not found")
 
 
 class Bringup:
-    def __init__(self, config="bringup_sim.yaml", overrides: dict | None = None,
-                 env: dict | None = None, log_file=None, echo: bool = True):
-        with open(config_path(config)) as f:
-            self.cfg = yaml.safe_load(f)
-        self.overrides = overrides or {}     # node name -> ["-p", "k:=v", ...]
+    """cell = Bringup("sim_cell", {"policy_server": ["-p", "warmup:=false"]}); cell.start();
+    cell.stop(). ``launch`` is a path, or a file name (or stem) of share/sculpt_bringup/launch;
+    ``arguments`` are the launch arguments (ARG:=VALUE on the command line)."""
+
+    def __init__(self, launch="sim_cell", overrides: dict | None = None,
+                 arguments: dict | None = None, env: dict | None = None, log_file=None,
+                 echo: bool = True):
         self.env = dict(os.environ if env is None else env)
-        for key, value in (self.cfg.get("environment") or {}).items():
-            value = str(value)
-            if value.endswith(".xml") and not os.path.isabs(value):
-                value = str(config_path(value))
-            self.env.setdefault(key, value)
+        self.launch_file = launch_path(launch)
+        self.plan = read_launch(self.launch_file, arguments, self.env)
+        overrides = overrides or {}          # node name -> ["-p", "k:=v", ...]
+        names = [node.name or node.executable for node in self.plan.nodes]
+        if len(set(names)) < len(names):
+            raise ValueError(f"{self.launch_file}: two nodes of one name in {names}")
+        unknown = sorted(set(overrides) - set(names))
+        if unknown:
+            raise ValueError(f"overrides for {', '.join(unknown)}: {self.launch_file.name} "
+                             f"starts {', '.join(names)}")
+        # every executable found before anything starts
+        self.commands = {name: ([find_executable(node.package, node.executable),
+                                 *node.arguments, *node.ros_arguments(),
+                                 *overrides.get(name, [])], {**self.env, **node.environment})
+                         for name, node in zip(names, self.plan.nodes)}
         self.procs: dict[str, subprocess.Popen] = {}
         self.log_file, self.echo = log_file, echo
         self._threads = []
         self._lock = threading.Lock()
 
+    def _emit(self, name: str, text: str) -> None:
+        line = f"[{name}] {text}"
+        with self._lock:
+            if self.echo:
+                print(line, flush=True)
+            if self.log_file:
+                self.log_file.write(line + "\n")
+                self.log_file.flush()
+
     def _pump(self, name, stream):
         for raw in iter(stream.readline, b""):
-            line = f"[{name}] {raw.decode(errors='replace').rstrip()}"
-            with self._lock:
-                if self.echo:
-                    print(line, flush=True)
-                if self.log_file:
-                    self.log_file.write(line + "\n")
-                    self.log_file.flush()
+            self._emit(name, raw.decode(errors="replace").rstrip())
 
     def start(self) -> None:
-        for node in self.cfg["nodes"]:
-            name = node["name"]
-            argv = [find_executable(node["package"], node["executable"]), "--ros-args"]
-            if node.get("params"):
-                argv += ["--params-file", str(config_path(node["params"]))]
-            argv += list(node.get("args", [])) + list(self.overrides.get(name, []))
-            proc = subprocess.Popen(argv, env=self.env, stdout=subprocess.PIPE,
+        for skipped in self.plan.skipped:
+            self._emit("bringup", f"skipped the include at {skipped.source} ({skipped.reason}); "
+                                  f"start it with: {skipped.command()}")
+        for name, (argv, env) in self.commands.items():
+            proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE,
                                     stderr=subprocess.STDOUT, start_new_session=True)
             self.procs[name] = proc
             t = threading.Thread(target=self._pump, args=(name, proc.stdout), daemon=True)
@@ -105,13 +128,32 @@ def parse_overrides(items) -> dict:
     return out
 
 
+def parse_launch_arguments(items) -> dict:
+    out: dict = {}
+    for item in items:
+        name, sep, value = item.partition(":=")
+        if not sep or not name:
+            raise ValueError(f"launch argument {item!r} is not NAME:=VALUE")
+        out[name] = value
+    return out
+
+
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description="Start the SculptDiff cell.")
-    parser.add_argument("--config", default="bringup_sim.yaml")
+    parser = argparse.ArgumentParser(
+        description="Start the SculptDiff cell from a launch file of sculpt_bringup.")
+    parser.add_argument("--launch", default="sim_cell",
+                        help="sim_cell (default), franky_sim_cell, real_cell, or a path")
     parser.add_argument("-p", "--param", action="append", default=[],
                         metavar="NODE:NAME:=VALUE")
+    parser.add_argument("arguments", nargs="*", metavar="ARG:=VALUE",
+                        help="launch arguments, as for ros2 launch")
     args = parser.parse_args(argv)
-    cell = Bringup(args.config, parse_overrides(args.param))
+    try:
+        cell = Bringup(args.launch, parse_overrides(args.param),
+                       parse_launch_arguments(args.arguments))
+    except (ValueError, LookupError, OSError) as exc:    # the file, an argument, a package
+        parser.exit(2, f"bringup: {exc}\n")
+    print(f"[bringup] {cell.launch_file}: {', '.join(cell.commands)}", flush=True)
     cell.start()
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())

@@ -54,6 +54,7 @@ class PlanExecutor:
         self.log = log
         self.on_squeeze = on_squeeze
         self.pose = cell.observation_pose_with_yaw      # until the backend reports one
+        self.width: float | None = None                 # measured finger width, once reported
         self.busy = threading.Lock()
         self.estopped = threading.Event()
         self.last_error = getattr(backend, "startup_error", None) or ""
@@ -156,8 +157,9 @@ class PlanExecutor:
                 continue
             pose, width = self.backend.command(step.command, step.pose, step.width, step.speed,
                                                step.force, phase=step.phase)
-            if len(pose):
+            if len(pose):               # a backend that reports no state reports no width
                 self.pose = tuple(pose)
+                self.width = float(width)
             if step.command == "grasp" and self.on_squeeze is not None:
                 self.on_squeeze(self.pose[:4], float(width))
         return None
@@ -173,9 +175,10 @@ class PlanExecutor:
 
     def refresh_pose(self) -> None:
         """The hand's measured pose (the backend's state), kept when it reports none."""
-        pose, _ = self.backend.command("state")
+        pose, width = self.backend.command("state")
         if len(pose):
             self.pose = tuple(pose)
+            self.width = float(width)
 
     def _safe_abort(self) -> None:
         try:

@@ -11,8 +11,14 @@ cell's, squeezes to the commanded width, the fingertip frame set from the cell c
 on a descent aborts it, robot errors refuse goals until /sculpt/reset_estop, which recovers).
 After each squeeze the measured hand pose and finger width go out on ``squeeze_topic``
 (sculpt_msgs/Grasp): a simulated cell in follow mode applies them to its clay.
+/diagnostics (every ``diagnostics_period``): ``gripper_driver: backend`` (ERROR when not
+connected or the robot reports a fault), ``gripper_driver: e-stop`` (ERROR while e-stopped or
+a robot fault is latched, with the reason), ``gripper_driver: gripper`` (idle/executing,
+measured width and pose, grasp counts; WARN when the last grasp aborted).
 """
 from __future__ import annotations
+
+from collections import Counter
 
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
@@ -24,6 +30,8 @@ from sculpt_msgs.msg import Grasp
 from std_srvs.srv import Trigger
 
 from sculpt_msgs_py.cell_config import load_cell
+from sculpt_msgs_py.diagnostics import ERROR, OK, WARN, Status
+from sculpt_msgs_py.diagnostics_ros import attach_diagnostics
 from sculpt_msgs_py.grasp import grasp_to_vector
 from sculpt_msgs_py.runtime import run_node
 
@@ -54,6 +62,7 @@ class GripperDriver(Node):
                   "descent_contact_force": p("descent_contact_force", 10.0).value,
                   "max_joint_dynamics_factor": p("max_joint_dynamics_factor", 0.2).value}
         connect_timeout = p("connect_timeout", 30.0).value
+        diagnostics_period = p("diagnostics_period", 1.0).value
         if not timeout > 0:
             raise ValueError(f"parameter command_timeout must be > 0, got {timeout!r}")
         if franky["realtime_config"] not in REALTIME_CONFIGS:
@@ -71,6 +80,11 @@ class GripperDriver(Node):
             hw = self._connect_franky(cell, robot_ip, franky, connect_timeout)
         else:
             raise ValueError(f"parameter backend must be 'sim' or 'franky', got {backend!r}")
+        self.backend_name = backend
+        self.hardware_id = f"franky {robot_ip}" if backend == "franky" else \
+            f"sim {hardware_service}"
+        self.outcomes = Counter()       # grasp outcomes by status, for diagnostics
+        self.last_outcome = None
         self.squeezes = self.create_publisher(Grasp, squeeze_topic, 10)
         self.executor_ = PlanExecutor(hw, cell, estop_release, self.get_logger().warning,
                                       on_squeeze=self._publish_squeeze)
@@ -83,6 +97,7 @@ class GripperDriver(Node):
                             callback_group=MutuallyExclusiveCallbackGroup())
         self.create_service(Trigger, "/sculpt/reset_estop", self.reset_estop,
                             callback_group=MutuallyExclusiveCallbackGroup())
+        attach_diagnostics(self, self.diagnostics, diagnostics_period)
         self.get_logger().info(f"gripper driver ({backend} backend) on /sculpt/execute_grasp")
 
     def _connect_franky(self, cell, robot_ip, options, timeout):
@@ -97,6 +112,9 @@ class GripperDriver(Node):
                     raise
                 self.get_logger().warning(f"{exc}; retrying", throttle_duration_sec=5.0)
                 time.sleep(1.0)
+                if not self.context.ok():       # Ctrl-C / SIGTERM while retrying
+                    from rclpy.executors import ExternalShutdownException
+                    raise ExternalShutdownException() from None
 
     def _publish_squeeze(self, pose, width):
         x, y, z, yaw = (float(v) for v in pose)
@@ -117,6 +135,8 @@ class GripperDriver(Node):
         outcome = self.executor_.execute_grasp(
             grasp_to_vector(goal_handle.request.grasp), goal_handle.request.speed_scale,
             lambda: goal_handle.is_cancel_requested, feedback)
+        self.outcomes[outcome.status] += 1
+        self.last_outcome = outcome
         if outcome.status == "succeeded":
             goal_handle.succeed()
         elif outcome.status == "canceled":
@@ -126,6 +146,32 @@ class GripperDriver(Node):
             self.get_logger().warning(outcome.message)
         return ExecuteGrasp.Result(success=outcome.success, message=outcome.message,
                                    duration=outcome.duration)
+
+    def diagnostics(self) -> list[Status]:
+        name, ex = self.get_name(), self.executor_
+        connected = bool(ex.backend.connected)
+        fault = getattr(ex.backend, "fault", None) or ""    # franky: a robot error, latched
+        backend = Status(f"{name}: backend", OK if connected and not fault else ERROR,
+                         fault or ("connected" if connected else
+                                   f"not connected ({self.hardware_id})"),
+                         {"backend": self.backend_name, "connected": connected,
+                          "fault": fault}, self.hardware_id)
+        estopped = ex.estopped.is_set()
+        estop = Status(f"{name}: e-stop", ERROR if estopped else OK,
+                       (ex.refusal() or "e-stop active") if estopped else "released",
+                       {"estopped": estopped, "last_error": ex.last_error}, self.hardware_id)
+        state = "executing" if ex.busy.locked() else "idle"
+        last = self.last_outcome
+        aborted = last is not None and last.status == "aborted"
+        gripper = Status(
+            f"{name}: gripper", WARN if aborted else OK,
+            f"{state}; last grasp aborted: {last.message}" if aborted else state,
+            {"state": state, "width": ex.width if ex.width is not None else "unknown",
+             "pose": ex.pose[:4],
+             "last_result": f"{last.status}: {last.message}" if last else "none",
+             **{f"grasps_{status}": n for status, n in sorted(self.outcomes.items())}},
+            self.hardware_id)
+        return [backend, estop, gripper]
 
     def estop(self, request, response):
         self.get_logger().warning("E-STOP requested")

@@ -19,6 +19,11 @@ not executed. At start-up, episodes in ``record_dir`` left unfinished by a kille
 are repaired (sculpt_robot.bag.repair_episode). The fused cloud of a capture goes to the
 policy as received (no decode/encode round trip) and the goal is encoded once per episode.
 Starting the node loads no model (no torch): policies live in policy_server.
+
+/diagnostics (every ``diagnostics_period``): ``sculpt_loop: episode`` (state idle / starting /
+capturing / predicting / executing, goal, policy, grasp index, the last episode's result; WARN
+when the last episode aborted) and ``sculpt_loop: servers`` (capture, policy and driver
+reachable; WARN when one is not: the next episode would abort).
 """
 from __future__ import annotations
 
@@ -35,6 +40,8 @@ from sculpt_msgs.action import ExecuteGrasp, Sculpt
 from sculpt_msgs.srv import CaptureCloud, PredictGrasps
 
 from sculpt_msgs_py.cell_config import load_cell
+from sculpt_msgs_py.diagnostics import OK, WARN, Status
+from sculpt_msgs_py.diagnostics_ros import attach_diagnostics
 from sculpt_msgs_py.goals import goals_dir, load_goal
 from sculpt_msgs_py.grasp import grasp_to_vector, vector_to_grasp
 from sculpt_msgs_py.point_cloud2 import (arrays_to_cloud, checked_xyz, cloud_size,
@@ -67,6 +74,7 @@ class SculptLoopNode(Node):
         self.server_wait = p("server_wait", 30.0).value
         self.execute_stall_timeout = p("execute_stall_timeout", 30.0).value
         self.policy_ping_timeout = p("policy_ping_timeout", 5.0).value
+        diagnostics_period = p("diagnostics_period", 1.0).value
         for name in ("capture_timeout", "predict_timeout", "execute_timeout", "server_wait",
                      "execute_stall_timeout", "policy_ping_timeout"):
             if not self.get_parameter(name).value > 0:
@@ -101,6 +109,11 @@ class SculptLoopNode(Node):
         self.episode = None          # the running Sculpt goal handle
         self.episode_start_ns = 0
         self._driver_gids = None     # status publishers of the driver(s) seen last grasp
+        # What /diagnostics reports: the step in progress and the episode's progress.
+        self.state = "idle"
+        self.goal_label = ""
+        self.grasp_index = 0         # of the last executed grasp (1-based, as in the feedback)
+        self.last_result = None      # (status, message, grasps executed, chamfer)
         self.latest_camera: dict[str, PointCloud2] = {}
         if self.recorder is not None:
             group = MutuallyExclusiveCallbackGroup()
@@ -112,7 +125,32 @@ class SculptLoopNode(Node):
         self.server = ActionServer(self, Sculpt, "/sculpt/sculpt", self.execute,
                                    goal_callback=self.on_goal, cancel_callback=lambda _:
                                    CancelResponse.ACCEPT, callback_group=ReentrantCallbackGroup())
+        attach_diagnostics(self, self.diagnostics, diagnostics_period)
         self.get_logger().info("sculpt loop on /sculpt/sculpt")
+
+    def diagnostics(self) -> list[Status]:
+        name = self.get_name()
+        values = {"state": self.state, "goal": self.goal_label,
+                  "policy": self.policy or "(server default)",
+                  "grasp_index": self.grasp_index}
+        last = self.last_result
+        if last is not None:
+            values.update(last_result=f"{last[0]}: {last[1]}", last_grasps=last[2],
+                          last_chamfer=last[3])
+        aborted = self.state == "idle" and last is not None and last[0] == "aborted"
+        if self.state == "idle":
+            message = f"idle; last episode {last[0]}: {last[1]}" if last else "idle"
+        else:
+            message = f"{self.state} (goal {self.goal_label}, {self.grasp_index} grasps done)"
+        episode = Status(f"{name}: episode", WARN if aborted else OK, message, values)
+        reachable = {"capture": self.capture_client.service_is_ready(),
+                     "policy": self.predict_client.service_is_ready(),
+                     "driver": self.execute_client.server_is_ready()}
+        missing = [k for k, up in reachable.items() if not up]
+        servers = Status(f"{name}: servers", WARN if missing else OK,
+                         f"not reachable: {', '.join(missing)}" if missing else "all reachable",
+                         reachable)
+        return [episode, servers]
 
     def on_goal(self, request):
         if self.busy.locked():
@@ -138,6 +176,7 @@ class SculptLoopNode(Node):
 
     # --- the three steps, over ROS -------------------------------------------------------
     def capture(self, not_before_ns: int) -> Observation:
+        self.state = "capturing"
         if not wait_until_ready(self.capture_client, self.server_wait):
             raise LoopAborted("capture service /sculpt/capture is not available")
         # The first state too must be taken after the goal arrived (never a stale cloud).
@@ -154,6 +193,7 @@ class SculptLoopNode(Node):
         return Observation(cloud_to_arrays(resp.cloud, with_rgb=False).xyz, resp.cloud)
 
     def predict(self, state: Observation, goal: Observation, previous) -> Prediction:
+        self.state = "predicting"
         if not wait_until_ready(self.predict_client, self.server_wait):
             raise LoopAborted("policy service /sculpt/predict_grasps is not available")
         self.predictions += 1
@@ -188,6 +228,7 @@ class SculptLoopNode(Node):
         return True
 
     def execute_grasp(self, grasp) -> int:
+        self.state = "executing"
         if not self._driver_ready():
             raise LoopAborted("gripper driver /sculpt/execute_grasp is not available")
         goal = ExecuteGrasp.Goal(grasp=vector_to_grasp(grasp), speed_scale=1.0)
@@ -245,6 +286,9 @@ class SculptLoopNode(Node):
             self.predictions = 0
             self.episode = goal_handle
             self.episode_start_ns = self.get_clock().now().nanoseconds
+            self.state, self.grasp_index = "starting", 0
+            request = goal_handle.request
+            self.goal_label = request.goal_name or f"cloud of {cloud_size(request.goal)} points"
             try:
                 goal = self.resolve_goal(goal_handle.request)
                 self.policy = goal_handle.request.policy
@@ -259,6 +303,7 @@ class SculptLoopNode(Node):
                     goal_handle.publish_feedback(Sculpt.Feedback(
                         grasp_index=rec.index, grasp=vector_to_grasp(rec.grasp),
                         chamfer=rec.chamfer, inference_time=rec.inference_time))
+                    self.grasp_index = rec.index
                     self.get_logger().info(f"grasp {rec.index}: CD {rec.chamfer:.4f} m")
 
                 out = sculpt(goal, self.capture, self.predict, self.execute_grasp, settings,
@@ -278,9 +323,14 @@ class SculptLoopNode(Node):
                 else:
                     goal_handle.abort()
                     self.get_logger().error(f"sculpt aborted: {exc}")
+                self.last_result = ("canceled" if goal_handle.is_cancel_requested else
+                                    "aborted", result.message, result.grasps_executed,
+                                    result.chamfer if partial is not None and partial.metrics
+                                    else float("nan"))
                 return result
             finally:
                 self.episode = None
+                self.state = "idle"
                 if self.recorder is not None:
                     self.recorder.close()
             result.grasps_executed = len(out.grasps)
@@ -293,6 +343,8 @@ class SculptLoopNode(Node):
             else:
                 result.success = True
                 goal_handle.succeed()
+            self.last_result = ("succeeded" if result.success else "canceled", result.message,
+                                result.grasps_executed, result.chamfer)
             return result
 
 

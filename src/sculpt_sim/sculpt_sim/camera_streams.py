@@ -1,18 +1,21 @@
 """What fake_hardware's cameras publish, without ROS: the four camera clouds of the simulated
 clay (rendered) or of a recorded episode (replayed), and the fault drill of muted cameras.
 
-Messages are laid out as the cell's cameras publish them: the calibrated optical frame id,
-organised H x W with NaN holes (or, ``organized=False``, only the valid points, realsense-ros's
-default); each publication gets a fresh stamp.
+Messages are laid out exactly as realsense-ros 4.x publishes them (sculpt_msgs_py.realsense):
+point_step 20 with rgb at 16, the calibrated optical frame id, organised H x W with invalid
+depth as (0, 0, 0) (``invalid="nan"``: NaN) or, ``organized=False``, only the valid points
+(realsense-ros' default); each publication gets a fresh stamp. ``align_depth=True`` stamps the
+clouds in the colour optical frame instead, as realsense-ros does with align_depth.enable (the
+simulated colour and depth cameras coincide: the cell's extrinsics are those of that frame).
 """
 from __future__ import annotations
 
 import threading
 
-import numpy as np
 
 from sculpt_msgs_py.cell_config import CellConfig
-from sculpt_msgs_py.point_cloud2 import arrays_to_cloud
+from sculpt_msgs_py.point_cloud2 import realsense_cloud
+from sculpt_msgs_py.realsense import optical_frame
 
 # D415 depth stream modes: intrinsics (principal point at the centre).
 D415_DEPTH_MODES = {
@@ -36,9 +39,14 @@ def cell_with_depth_mode(cell: CellConfig, resolution: str, max_range: float) ->
 
 
 class CameraStreams:
-    def __init__(self, cell: CellConfig, organized: bool = True):
+    def __init__(self, cell: CellConfig, organized: bool = True, invalid: str = "zero",
+                 align_depth: bool = False):
+        if invalid not in ("zero", "nan"):
+            raise ValueError(f"invalid depth must be 'zero' or 'nan', got {invalid!r}")
         self.cameras = cell.cameras
-        self.organized = organized
+        self.organized, self.invalid = organized, invalid
+        self.frame_ids = [optical_frame(c.name, True) if align_depth else c.frame_id
+                          for c in cell.cameras]
         self.image_width = cell.camera_model.width
         self._lock = threading.Lock()
         self._frames: list = [None] * len(self.cameras)
@@ -47,15 +55,10 @@ class CameraStreams:
     # --- what the cameras see ------------------------------------------------------------
     def show_rendered(self, views: dict) -> None:
         """{camera name: (xyz (H*W, 3) in its optical frame, NaN holes; rgb (H*W, 3))}."""
-        frames = []
-        for cam in self.cameras:
-            xyz, rgb = views[cam.name]
-            if self.organized:
-                frames.append(arrays_to_cloud(xyz, cam.frame_id, 0, rgb=rgb,
-                                              organized_width=self.image_width))
-            else:
-                valid = np.isfinite(xyz[:, 0])
-                frames.append(arrays_to_cloud(xyz[valid], cam.frame_id, 0, rgb=rgb[valid]))
+        width = self.image_width if self.organized else None
+        frames = [realsense_cloud(*views[cam.name], frame_id, 0, width=width,
+                                  invalid=self.invalid)
+                  for cam, frame_id in zip(self.cameras, self.frame_ids)]
         with self._lock:
             self._frames = frames
 

@@ -13,7 +13,7 @@ same code path as on the real robot.
 - follow: the simulated clay and cameras only, no arm: every squeeze another driver reports on
   ``squeeze_topic`` (sculpt_msgs/Grasp, the measured hand pose and width; gripper_driver
   publishes them) is applied to the clay. With a simulated Franka (franky_sim) and the driver's
-  franky backend this rehearses the real configuration end to end (bringup_franky_sim.yaml).
+  franky backend this rehearses the real configuration end to end (launch/franky_sim_cell.launch.xml).
 - replay: plays the camera clouds of a rosbag2 episode with their stamps remapped to now;
   each executed squeeze advances to the next recorded state.
 """
@@ -23,6 +23,7 @@ import threading
 
 import numpy as np
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import PointCloud2
@@ -56,6 +57,10 @@ class FakeHardware(Node):
         resolution = p("camera_resolution", "").value       # "": the cell config's model
         max_range = p("camera_max_range", 0.0).value        # <= 0: the cell config's
         organized = p("organized", True).value
+        # Organised holes: zero | nan (dynamically typed: `-p invalid_depth:=nan` is a double).
+        invalid_depth = str(p("invalid_depth", "zero",
+                              ParameterDescriptor(dynamic_typing=True)).value)
+        align_depth = p("align_depth", False).value         # clouds in camN_color_optical_frame
         muted = p("muted_cameras", "").value     # fault drills, e.g. "cam2,cam3" (settable live)
         squeeze_topic = p("squeeze_topic", "/sculpt/squeezed").value
         if self.mode not in ("sim", "follow", "replay"):
@@ -69,7 +74,10 @@ class FakeHardware(Node):
             cell = cell_with_depth_mode(load_cell(cell_file), resolution, max_range)
         except ValueError as exc:
             raise ValueError(f"parameter camera_resolution/camera_max_range: {exc}") from None
-        self.streams = CameraStreams(cell, organized)
+        try:
+            self.streams = CameraStreams(cell, organized, invalid_depth, align_depth)
+        except ValueError as exc:
+            raise ValueError(f"parameter invalid_depth: {exc}") from None
         problem = self.streams.mute(muted)
         if problem:
             raise ValueError(f"parameter muted_cameras names {problem}")

@@ -3,9 +3,9 @@ libfranka network protocol) for rehearsing the real configuration without an arm
 
 gripper_driver with ``backend:=franky robot_ip:=<hostname> realtime_config:=ignore`` drives it
 exactly as it drives a real robot; fake_hardware in ``follow`` mode keeps the simulated clay and
-cameras in step with the squeezes the driver reports (bringup_franky_sim.yaml). Parameters:
-``hostname`` (the address the robot and gripper servers bind, ports 1337/1338), ``slowdown``
-(wall seconds per simulated second: slack for the 1 kHz loop on shared cores).
+cameras in step with the squeezes the driver reports (launch/franky_sim_cell.launch.xml).
+Parameters: ``hostname`` (the address the robot and gripper servers bind, ports 1337/1338),
+``slowdown`` (wall seconds per simulated second: slack for the 1 kHz loop on shared cores).
 """
 from __future__ import annotations
 

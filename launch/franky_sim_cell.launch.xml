@@ -1,0 +1,44 @@
+<!-- Rehearsal of the real cell without an arm: the real driver code path (gripper_driver's
+     franky backend) drives a simulated Franka (franky_sim: franky-sim's MuJoCo FR3 behind the
+     libfranka protocol, on 127.0.0.1), while fake_hardware in follow mode keeps the simulated
+     clay and cameras in step with the squeezes the driver reports on /sculpt/squeezed.
+       ros2 launch sculpt_bringup franky_sim_cell.launch.xml
+       bringup, launch option franky_sim_cell (the venv; runs this file)
+     The same nodes against a real robot: real_cell.launch.xml. -->
+<launch>
+  <arg name="config" default="$(env SCULPT_CONFIG_DIR $(find-pkg-share sculpt_msgs_py)/config)"
+       description="the cell's config folder (node parameters, cell.yaml, goals/): $SCULPT_CONFIG_DIR, else the installed one"/>
+  <arg name="slowdown" default="1.5"
+       description="wall seconds per simulated second (>= 1): slack for the 1 kHz loop on shared cores"/>
+  <set_env name="SCULPT_CONFIG_DIR" value="$(var config)"/>
+  <set_env name="FASTRTPS_DEFAULT_PROFILES_FILE" value="$(var config)/fastdds_large_data.xml"/>
+  <set_env name="OMP_NUM_THREADS" value="1"/>
+  <set_env name="OMP_WAIT_POLICY" value="PASSIVE"/>
+
+  <node pkg="sculpt_sim" exec="franky_sim" name="franky_sim" output="screen">
+    <param name="hostname" value="127.0.0.1"/>
+    <param name="slowdown" value="$(var slowdown)"/>
+  </node>
+  <node pkg="sculpt_sim" exec="fake_hardware" name="fake_hardware" output="screen">
+    <param from="$(var config)/fake_hardware.yaml"/>
+    <param name="mode" value="follow"/>
+  </node>
+  <node pkg="sculpt_perception" exec="cloud_fusion" name="cloud_fusion" output="screen">
+    <param from="$(var config)/cloud_fusion.yaml"/>
+  </node>
+  <node pkg="sculpt_policy" exec="policy_server" name="policy_server" output="screen">
+    <param from="$(var config)/policy_server.yaml"/>
+  </node>
+  <node pkg="sculpt_robot" exec="gripper_driver" name="gripper_driver" output="screen">
+    <param from="$(var config)/gripper_driver.yaml"/>
+    <param name="backend" value="franky"/>
+    <param name="robot_ip" value="127.0.0.1"/>
+    <!-- a simulated robot on a non-real-time kernel -->
+    <param name="realtime_config" value="ignore"/>
+    <!-- franky_sim starts alongside: keep trying to reach it for up to 2 min -->
+    <param name="connect_timeout" value="120.0"/>
+  </node>
+  <node pkg="sculpt_robot" exec="sculpt_loop" name="sculpt_loop" output="screen">
+    <param from="$(var config)/sculpt_loop.yaml"/>
+  </node>
+</launch>

@@ -1,0 +1,96 @@
+<!-- The real cell: four RealSense D415s through realsense-ros 4.x and a Franka through franky.
+       ros2 launch sculpt_bringup real_cell.launch.xml cam1_serial:=... cam2_serial:=... \
+           cam3_serial:=... cam4_serial:=... [robot_ip:=172.16.0.2]
+     Each camera is realsense-ros' rs_launch.py with camera_namespace:=camN camera_name:=camN:
+     clouds on /camN/camN/depth/color/points in camN_depth_optical_frame (align_depth off:
+     with it on they would come in camN_color_optical_frame), as config/cell.yaml expects.
+     bringup (launch option real_cell) runs the nodes of this file and prints the camera
+     commands: it runs launch XML only. cameras:=false when the cameras are started elsewhere. -->
+<launch>
+  <arg name="config" default="$(env SCULPT_CONFIG_DIR $(find-pkg-share sculpt_msgs_py)/config)"
+       description="the cell's config folder (node parameters, cell.yaml, goals/): $SCULPT_CONFIG_DIR, else the installed one"/>
+  <arg name="robot_ip" default="172.16.0.2" description="the Franka's FCI address"/>
+  <arg name="cameras" default="true" description="start the four realsense-ros cameras"/>
+  <arg name="depth_profile" default="640x480x30"
+       description="D415 depth mode WIDTHxHEIGHTxFPS (config/cell.yaml camera_model must match)"/>
+  <arg name="rate_warn_hz" default="20.0"
+       description="/diagnostics WARN when a camera's cloud rate drops below this (2/3 of its fps)"/>
+  <arg name="rate_error_hz" default="5.0" description="... and ERROR below this"/>
+  <set_env name="SCULPT_CONFIG_DIR" value="$(var config)"/>
+  <!-- 5 MB clouds over shared memory; realsense-ros publishes through the same profile -->
+  <set_env name="FASTRTPS_DEFAULT_PROFILES_FILE" value="$(var config)/fastdds_large_data.xml"/>
+  <set_env name="OMP_NUM_THREADS" value="1"/>
+  <set_env name="OMP_WAIT_POLICY" value="PASSIVE"/>
+
+  <group if="$(var cameras)">
+    <group>   <!-- scoped: rs_launch.py's arguments stay with this camera -->
+      <arg name="cam1_serial" description="serial number of cam1's D415 (digits, as rs-enumerate-devices prints it)"/>
+      <include file="$(find-pkg-share realsense2_camera)/launch/rs_launch.py">
+        <arg name="camera_namespace" value="cam1"/>
+        <arg name="camera_name" value="cam1"/>
+        <arg name="serial_no" value="_$(var cam1_serial)"/>
+        <arg name="pointcloud.enable" value="true"/>
+        <arg name="pointcloud.ordered_pc" value="true"/>   <!-- per-pixel averages in calibration -->
+        <arg name="depth_module.depth_profile" value="$(var depth_profile)"/>
+        <arg name="align_depth.enable" value="false"/>
+      </include>
+    </group>
+    <group>   <!-- scoped: rs_launch.py's arguments stay with this camera -->
+      <arg name="cam2_serial" description="serial number of cam2's D415 (digits, as rs-enumerate-devices prints it)"/>
+      <include file="$(find-pkg-share realsense2_camera)/launch/rs_launch.py">
+        <arg name="camera_namespace" value="cam2"/>
+        <arg name="camera_name" value="cam2"/>
+        <arg name="serial_no" value="_$(var cam2_serial)"/>
+        <arg name="pointcloud.enable" value="true"/>
+        <arg name="pointcloud.ordered_pc" value="true"/>   <!-- per-pixel averages in calibration -->
+        <arg name="depth_module.depth_profile" value="$(var depth_profile)"/>
+        <arg name="align_depth.enable" value="false"/>
+      </include>
+    </group>
+    <group>   <!-- scoped: rs_launch.py's arguments stay with this camera -->
+      <arg name="cam3_serial" description="serial number of cam3's D415 (digits, as rs-enumerate-devices prints it)"/>
+      <include file="$(find-pkg-share realsense2_camera)/launch/rs_launch.py">
+        <arg name="camera_namespace" value="cam3"/>
+        <arg name="camera_name" value="cam3"/>
+        <arg name="serial_no" value="_$(var cam3_serial)"/>
+        <arg name="pointcloud.enable" value="true"/>
+        <arg name="pointcloud.ordered_pc" value="true"/>   <!-- per-pixel averages in calibration -->
+        <arg name="depth_module.depth_profile" value="$(var depth_profile)"/>
+        <arg name="align_depth.enable" value="false"/>
+      </include>
+    </group>
+    <group>   <!-- scoped: rs_launch.py's arguments stay with this camera -->
+      <arg name="cam4_serial" description="serial number of cam4's D415 (digits, as rs-enumerate-devices prints it)"/>
+      <include file="$(find-pkg-share realsense2_camera)/launch/rs_launch.py">
+        <arg name="camera_namespace" value="cam4"/>
+        <arg name="camera_name" value="cam4"/>
+        <arg name="serial_no" value="_$(var cam4_serial)"/>
+        <arg name="pointcloud.enable" value="true"/>
+        <arg name="pointcloud.ordered_pc" value="true"/>   <!-- per-pixel averages in calibration -->
+        <arg name="depth_module.depth_profile" value="$(var depth_profile)"/>
+        <arg name="align_depth.enable" value="false"/>
+      </include>
+    </group>
+  </group>
+
+  <node pkg="sculpt_perception" exec="cloud_fusion" name="cloud_fusion" output="screen">
+    <param from="$(var config)/cloud_fusion.yaml"/>
+    <!-- every capture from all four cameras -->
+    <param name="min_cameras" value="4"/>
+    <param name="diagnostics.rate_warn_hz" value="$(var rate_warn_hz)"/>
+    <param name="diagnostics.rate_error_hz" value="$(var rate_error_hz)"/>
+  </node>
+  <node pkg="sculpt_policy" exec="policy_server" name="policy_server" output="screen">
+    <param from="$(var config)/policy_server.yaml"/>
+  </node>
+  <node pkg="sculpt_robot" exec="gripper_driver" name="gripper_driver" output="screen">
+    <param from="$(var config)/gripper_driver.yaml"/>
+    <param name="backend" value="franky"/>
+    <param name="robot_ip" value="$(var robot_ip)"/>
+    <!-- libfranka's default: a real-time kernel -->
+    <param name="realtime_config" value="enforce"/>
+  </node>
+  <node pkg="sculpt_robot" exec="sculpt_loop" name="sculpt_loop" output="screen">
+    <param from="$(var config)/sculpt_loop.yaml"/>
+  </node>
+</launch>

@@ -1,0 +1,30 @@
+<!-- The simulated cell: fake_hardware (simulated clay, arm and four virtual D415s), fusion,
+     policy, driver and loop, each its own process with its parameters file.
+       ros2 launch sculpt_bringup sim_cell.launch.xml      (a ROS install)
+       bringup                                             (the venv; runs this file) -->
+<launch>
+  <arg name="config" default="$(env SCULPT_CONFIG_DIR $(find-pkg-share sculpt_msgs_py)/config)"
+       description="the cell's config folder (node parameters, cell.yaml, goals/): $SCULPT_CONFIG_DIR, else the installed one"/>
+  <set_env name="SCULPT_CONFIG_DIR" value="$(var config)"/>
+  <!-- 5 MB clouds over shared memory (over UDP about half of them were lost at 10 Hz) -->
+  <set_env name="FASTRTPS_DEFAULT_PROFILES_FILE" value="$(var config)/fastdds_large_data.xml"/>
+  <!-- the nodes share the CPU: one OpenMP thread each, none busy-waiting -->
+  <set_env name="OMP_NUM_THREADS" value="1"/>
+  <set_env name="OMP_WAIT_POLICY" value="PASSIVE"/>
+
+  <node pkg="sculpt_sim" exec="fake_hardware" name="fake_hardware" output="screen">
+    <param from="$(var config)/fake_hardware.yaml"/>
+  </node>
+  <node pkg="sculpt_perception" exec="cloud_fusion" name="cloud_fusion" output="screen">
+    <param from="$(var config)/cloud_fusion.yaml"/>
+  </node>
+  <node pkg="sculpt_policy" exec="policy_server" name="policy_server" output="screen">
+    <param from="$(var config)/policy_server.yaml"/>
+  </node>
+  <node pkg="sculpt_robot" exec="gripper_driver" name="gripper_driver" output="screen">
+    <param from="$(var config)/gripper_driver.yaml"/>
+  </node>
+  <node pkg="sculpt_robot" exec="sculpt_loop" name="sculpt_loop" output="screen">
+    <param from="$(var config)/sculpt_loop.yaml"/>
+  </node>
+</launch>

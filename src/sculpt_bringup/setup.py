@@ -1,0 +1,26 @@
+import sys
+from pathlib import Path
+
+from setuptools import setup
+
+package_name = "sculpt_bringup"
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "sculpt_msgs_py"))
+from share_files import repository_files  # noqa: E402  (a build helper, one copy)
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=[],
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        *repository_files(package_name, HERE, "launch", ("*.launch.xml",)),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="SculptDiff cell developers",
+    maintainer_email="sculptdiff-cell@example.org",
+    description=open("package.xml").read().split("<description>")[1].split("</description>")[0],
+    license="MIT",
+)
