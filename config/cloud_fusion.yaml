@@ -8,7 +8,7 @@ cloud_fusion:
     camera_timeout: 1.0             # s: a camera silent this long counts as dead
     missing_camera: fuse_others     # fuse_others (and warn) | refuse
     min_cameras: 4                  # a capture or published cloud from fewer cameras fails with the reason
-    publish_rate: 5.0               # Hz, at most, on output_topic
+    publish_rate: 10.0              # Hz, at most, on output_topic (fused only when a camera has a new frame)
     capture_timeout: 5.0            # s, when a CaptureCloud request gives timeout <= 0
     max_capture_timeout: 30.0       # s: longer request timeouts are cut to this
     max_input_points: 2000000       # larger declared clouds are dropped with a warning

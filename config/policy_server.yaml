@@ -1,4 +1,10 @@
 # ros2 run sculpt_policy policy_server --ros-args --params-file config/policy_server.yaml
+# policies: "name=spec" (sculpt_policy/registry.py). A diffusion checkpoint takes its sampler
+# per policy without editing its config.json: "name=DIR?sampler=ddpm" (all train steps, the
+# paper's DDPM-100) or "name=DIR?sampler=ddim&steps=K" (1 <= K <= train steps); without
+# options, config.json's (compact: ddim-10). Unknown options, a sampler other than ddpm/ddim,
+# steps with ddpm other than the train steps, or options on a baseline stop the node with
+# the reason. E.g. ["compact=models/compact", "compact_ddpm=models/compact?sampler=ddpm"].
 policy_server:
   ros__parameters:
     policies: ["compact=models/compact", "heuristic=heuristic:radial", "heuristic_linear=heuristic:linear"]

@@ -239,6 +239,8 @@ def test_included_launch_xml_runs_with_its_arguments_like_ros2_launch(tmp_path):
     ('<node pkg="p" exec="e">\n    <remap from="a" to="b"/>\n  </node>',
      r":3: bringup does not know <remap> inside <node>"),
     ('<node exec="e"/>', r":2: <node> needs a pkg attribute"),
+    ('<group if="false">\n    <node pkg="p" exec="e" nmae="typo"/>\n  </group>',
+     r":3: <node> does not take nmae"),          # checked although the group is off
     ('<let name="a" value="$(var nothing)"/>', r":2: value=.*'nothing' is not set"),
     ('<let name="a" value="$(dirname)"/>', r":2: .*does not know the substitution \$\(dirname\)"),
     ('<let name="a" value="$(var x"/>', r":2: .*unterminated"),

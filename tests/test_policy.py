@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from sculpt_msgs_py.conventions import hand_rotation
 from sculpt_policy.checkpoint import load_checkpoint, save_checkpoint
 from sculpt_policy.checkpoint_predictor import CheckpointPredictor
 from sculpt_policy.demo_files import Demo, read_demos, write_demo
@@ -198,7 +199,8 @@ def test_dataset_layout_round_trip(tmp_path):
     np.testing.assert_allclose(read.actions, demo.actions)
     np.testing.assert_array_equal(read.states, demo.states)
     raw = np.load(tmp_path / "X" / "Train" / "Trajectory0" / "action1.npy")
-    assert raw[3] == pytest.approx(math.degrees(demo.actions[1, 3]))   # rz in degrees on disk
+    # On disk the authors' rz: the hand's rotation from home (deg), closing yaw - 90 deg.
+    assert raw[3] == pytest.approx(math.degrees(hand_rotation(demo.actions[1, 3])))
 
 
 def test_dataset_items_are_normalised_and_augmented():
@@ -208,4 +210,6 @@ def test_dataset_items_are_normalised_and_augmented():
     assert len(ds) == 360 * 6
     s, g, prev, chunk = ds[5]
     assert s.shape == (128, 3) and chunk.shape == (4, 6) and prev.shape == (6,)
-    assert (chunk.abs() <= 1.0001).all() and prev.abs().sum() == 0      # step 0: no previous
+    assert (chunk.abs() <= 1.0001).all()
+    # step 0: the authors' home pose (test_training_options.py checks its values), flag -1
+    assert prev[5] == -1 and prev.abs().sum() > 1

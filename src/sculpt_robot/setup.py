@@ -22,6 +22,8 @@ setup(
             "sculpt_loop = sculpt_robot.sculpt_loop_node:main",
             "sculpt-bag-repair = sculpt_robot.bag:repair_main",
             "bringup = sculpt_robot.bringup:main",
+            "teach = sculpt_robot.teach_node:main",
+            "sculpt-dataset = sculpt_robot.dataset_cli:main",
         ],
     },
 )

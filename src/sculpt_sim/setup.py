@@ -22,6 +22,7 @@ setup(
             "franky_sim = sculpt_sim.franky_arm_node:main",
             "sculpt-gen-demos = sculpt_sim.demo_generator:main",
             "sculpt-render = sculpt_sim.render:main",
+            "sculpt-teach-operator = sculpt_sim.teach_operator:main",
         ],
     },
 )

@@ -2,7 +2,7 @@
 (point_step 20, invalid depth as zeros, the four cameras stamped alike) are published from a
 separate process at each given rate; the real cloud_fusion executable fuses them.
 
-    sculpt-bench-ingest [--rates 5 15 30] [--duration 20] [--capture-period 1.0]
+    sculpt-bench-ingest [--rates 5 15 30] [--duration 20] [--capture-period 1.0] [--free-running]
 
 Printed per rate: the perception process's CPU (cores, user + system over the window) and, as
 the reference measured in the same run, the CPU of a bare subscriber that only takes every
@@ -29,7 +29,9 @@ PUBLISHER_MODULE = "sculpt_perception.bench_ingest"
 
 
 # --- the camera publisher (its own process) --------------------------------------------------
-def publish(rate: float, cell_file: str) -> None:
+def publish(rate: float, cell_file: str, free_running: bool = False) -> None:
+    """The four cameras at ``rate``: in perfect sync (one stamp for all), or free running
+    (camera i a quarter period after camera i-1, each stamped when it publishes)."""
     import rclpy
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import PointCloud2
@@ -44,11 +46,15 @@ def publish(rate: float, cell_file: str) -> None:
     pubs = [node.create_publisher(PointCloud2, c.topic, qos_profile_sensor_data)
             for c in cell.cameras]
     print("publishing", flush=True)
+    phases = [i / (len(pubs) * rate) if free_running else 0.0 for i in range(len(pubs))]
     start, k = time.monotonic(), 0
     try:
         while rclpy.ok():
-            stamp = node.get_clock().now().to_msg()      # the four cameras in perfect sync
-            for pub, msg in zip(pubs, msgs):
+            stamp = node.get_clock().now().to_msg()
+            for pub, msg, phase in zip(pubs, msgs, phases):
+                if free_running:
+                    time.sleep(max(0.0, start + k / rate + phase - time.monotonic()))
+                    stamp = node.get_clock().now().to_msg()
                 msg.header.stamp = stamp
                 pub.publish(msg)
             k += 1
@@ -82,12 +88,20 @@ def subscribe_only(cell_file: str) -> None:
         pass
 
 
-def reference_cpu(rate: float, duration: float, env: dict, cell_file: str) -> float:
+def _publisher(rate: float, cell_file: str, free_running: bool, env: dict):
+    return subprocess.Popen(
+        [sys.executable, "-m", PUBLISHER_MODULE, "--publish", str(rate), "--cell", cell_file]
+        + (["--free-running"] if free_running else []), env=env, stdout=subprocess.DEVNULL,
+        stderr=subprocess.STDOUT)
+
+
+def reference_cpu(rate: float, duration: float, env: dict, cell_file: str,
+                  free_running: bool = False) -> float:
     """CPU (cores) of the bare subscriber over ``duration`` at ``rate``."""
-    procs = [subprocess.Popen([sys.executable, "-m", PUBLISHER_MODULE, flag, str(rate), "--cell",
-                               cell_file], env=env, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL)
-             for flag in ("--publish", "--subscribe-only")]
+    procs = [_publisher(rate, cell_file, free_running, env),
+             subprocess.Popen([sys.executable, "-m", PUBLISHER_MODULE, "--subscribe-only", "1",
+                               "--cell", cell_file], env=env, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)]
     try:
         time.sleep(8.0)               # the publisher renders its scene, discovery settles
         cpu0, t0 = _cpu_seconds(procs[1].pid), time.monotonic()
@@ -121,7 +135,7 @@ def _percentile(values, q):
 
 
 def measure(rate: float, duration: float, capture_period: float, env: dict, cell_file: str,
-            fusion_args: list[str]) -> dict:
+            fusion_args: list[str], free_running: bool = False) -> dict:
     import rclpy
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from diagnostic_msgs.msg import DiagnosticArray
@@ -136,9 +150,7 @@ def measure(rate: float, duration: float, capture_period: float, env: dict, cell
     procs = []
     log = open(Path(env["ROS_LOG_DIR"]) / f"cloud_fusion_{rate:g}hz.log", "wb")
     try:
-        procs.append(subprocess.Popen(
-            [sys.executable, "-m", PUBLISHER_MODULE, "--publish", str(rate), "--cell",
-             cell_file], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT))
+        procs.append(_publisher(rate, cell_file, free_running, env))
         fusion = subprocess.Popen(
             [str(Path(sys.executable).parent / "cloud_fusion"), "--ros-args", "--params-file",
              str(config_path("cloud_fusion.yaml")), "-p", f"cell_config:={cell_file}",
@@ -227,11 +239,13 @@ def main(argv=None) -> None:
     parser.add_argument("--cell", default="cell.yaml")
     parser.add_argument("--publish", type=float, help=argparse.SUPPRESS)   # the publisher
     parser.add_argument("--subscribe-only", type=float, help=argparse.SUPPRESS)
+    parser.add_argument("--free-running", action="store_true",
+                        help="cameras not synchronised: each a quarter period after the last")
     parser.add_argument("-p", "--fusion-param", action="append", default=[],
                         metavar="NAME:=VALUE", help="a cloud_fusion parameter")
     args = parser.parse_args(argv)
     if args.publish:
-        publish(args.publish, args.cell)
+        publish(args.publish, args.cell, args.free_running)
         return
     if args.subscribe_only:
         subscribe_only(args.cell)
@@ -245,13 +259,15 @@ def main(argv=None) -> None:
         env.setdefault("ROS_DOMAIN_ID", str(90 + os.getpid() % 10))
         os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
                                                "FASTRTPS_DEFAULT_PROFILES_FILE")})
-        print(f"cloud_fusion ingest, 4 x 640x480 organised point_step-20 clouds, "
+        print(f"cloud_fusion ingest, 4 x 640x480 organised point_step-20 clouds "
+              f"({'free running' if args.free_running else 'in sync'}), "
               f"{args.duration:.0f} s per rate, a capture every {args.capture_period} s",
               flush=True)
         for rate in args.rates:
             result = measure(rate, args.duration, args.capture_period, env, args.cell,
-                             fusion_args)
-            result["reference_cpu"] = reference_cpu(rate, args.duration, env, args.cell)
+                             fusion_args, args.free_running)
+            result["reference_cpu"] = reference_cpu(rate, args.duration, env, args.cell,
+                                                    args.free_running)
             print(report(result), flush=True)
 
 

@@ -50,7 +50,7 @@ class CloudFusionNode(Node):
         self.camera_timeout_s = p("camera_timeout", 1.0).value
         self.missing_camera = p("missing_camera", "fuse_others").value
         self.min_cameras = p("min_cameras", 4).value
-        self.publish_rate = p("publish_rate", 5.0).value
+        self.publish_rate = p("publish_rate", 10.0).value
         self.capture_timeout_s = p("capture_timeout", 5.0).value
         self.max_capture_timeout_s = p("max_capture_timeout", 30.0).value
         self.max_input_points = p("max_input_points", 2_000_000).value

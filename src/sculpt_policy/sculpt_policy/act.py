@@ -72,4 +72,4 @@ class ACTPolicy(nn.Module):
         return self._decode(obs, z).clamp(-1, 1)
 
     def normalise_previous(self, previous) -> np.ndarray:
-        return normalise_previous(self.normalizer, previous)
+        return normalise_previous(self.normalizer, previous, self.cfg.first_previous)

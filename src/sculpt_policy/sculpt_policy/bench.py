@@ -131,7 +131,7 @@ def sampler_quality(checkpoint: Path, data: Path, step_counts=(4, 6, 8, 10, 16, 
     """Error of the first predicted grasp against the demonstrated one on held-out (Test)
     demos, for DDIM at several step counts and for DDPM-100 (the reference sampler)."""
     from .demo_files import read_demos
-    demos = [d for d in read_demos(data) if d.split == "Test"]
+    demos = read_demos(data, splits=("Test",))   # an error if there is no Test split
     pred = CheckpointPredictor(checkpoint)
     configs = [("ddim", k) for k in step_counts] + [("ddpm", 100)]
     for sampler, steps in configs:

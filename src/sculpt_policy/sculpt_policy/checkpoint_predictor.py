@@ -1,6 +1,7 @@
 """A trained policy (diffusion or ACT) from a checkpoint directory, behind the Predictor
 interface of prediction.py: clouds resampled to the model's points, the previous grasp
-normalised, a chunk sampled and denormalised, split at the stop token."""
+normalised, a chunk sampled and denormalised, split at the stop token. ``sampler``/``steps``
+override the checkpoint's config (validated here, where the train steps are known)."""
 from __future__ import annotations
 
 import time
@@ -12,14 +13,50 @@ from .checkpoint import load_checkpoint
 from .prediction import Prediction, resample, split_chunk
 
 
+SAMPLERS = ("ddpm", "ddim")
+
+
+def validate_sampler(cfg, sampler, steps, where) -> tuple:
+    """(sampler, steps) overrides checked against the model: ValueError naming ``where``."""
+    if sampler is None and steps is None:
+        return None, None
+    if cfg.kind != "diffusion":
+        raise ValueError(f"{where}: the {cfg.kind} policy has no sampler (sampler/steps apply to "
+                         f"diffusion checkpoints)")
+    if sampler is not None and sampler not in SAMPLERS:
+        raise ValueError(f"{where}: sampler must be one of {SAMPLERS}, got {sampler!r}")
+    effective = sampler or cfg.sampler
+    if steps is not None:
+        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+            raise ValueError(f"{where}: steps must be a whole number >= 1, got {steps!r}")
+        if effective == "ddpm" and steps != cfg.train_steps:
+            raise ValueError(f"{where}: ddpm runs all {cfg.train_steps} train steps; steps="
+                             f"{steps} needs sampler=ddim")
+        if effective == "ddim" and steps > cfg.train_steps:
+            raise ValueError(f"{where}: ddim steps={steps} exceeds the model's "
+                             f"{cfg.train_steps} train steps")
+    return sampler, steps
+
+
 class CheckpointPredictor:
     def __init__(self, checkpoint, device="cpu", sampler: str | None = None,
                  steps: int | None = None, bf16: bool = False):
         self.policy, self.meta = load_checkpoint(checkpoint, device)
         self.name = f"{self.policy.cfg.kind}:{self.policy.cfg.name}"
         self.device = torch.device(device)
-        self.sampler, self.steps, self.bf16 = sampler, steps, bf16
+        self.sampler, self.steps = validate_sampler(self.policy.cfg, sampler, steps, checkpoint)
+        self.bf16 = bf16
         self.num_points = self.policy.cfg.num_points
+
+    @property
+    def sampler_name(self) -> str:
+        """What runs by default: 'ddim-10', 'ddpm-100', or 'act' (no denoising)."""
+        cfg = self.policy.cfg
+        if cfg.kind != "diffusion":
+            return cfg.kind
+        sampler = self.sampler or cfg.sampler
+        steps = cfg.train_steps if sampler == "ddpm" else (self.steps or cfg.inference_steps)
+        return f"{sampler}-{steps}"
 
     @torch.no_grad()
     def predict(self, state, goal, previous=None, seed: int = 0,

@@ -5,17 +5,29 @@ Cloud normalisation (our choice, documented): both clouds are centred on the *st
 centroid, so the goal keeps its position relative to the clay, and divided by a fixed
 ``cloud_scale`` (0.1 m) instead of each cloud's own radius, so the clay's absolute size,
 which sculpting changes, stays visible to the encoder.
+
+The first step's previous action (no grasp yet): the authors' dataset.py conditions on their
+home pose (x 0.6, y 0.0, z 0.165 m, rz 0 deg, width 0.05 m) normalised like any action, with
+the stop flag -1 ("home", the default); checkpoints from before that option used all zeros
+("zeros": mid-range, flag 0). In our convention rz 0 (hand at home) is the closing-axis yaw
++90 deg, wrapped to -90 deg.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
+
+from sculpt_msgs_py.conventions import wrap_yaw
 
 from .normalizer import MinMaxNormalizer
 from .policy_config import ACTION_DIM
 from .prediction import resample
 
 NO_PREVIOUS = np.zeros(ACTION_DIM)   # normalised "no previous action": mid-range, flag 0
+# The authors' home pose as a grasp in our convention (x, y, z, closing-axis yaw, width).
+AUTHORS_HOME_GRASP = np.array([0.6, 0.0, 0.165, wrap_yaw(math.pi / 2), 0.05])
 
 
 def normalise_clouds(state: torch.Tensor, goal: torch.Tensor, scale: float):
@@ -24,10 +36,16 @@ def normalise_clouds(state: torch.Tensor, goal: torch.Tensor, scale: float):
     return (state - centre) / scale, (goal - centre) / scale
 
 
-def normalise_previous(normalizer: MinMaxNormalizer, previous) -> np.ndarray:
-    """Previous executed grasp (5-vector, metres/radians) or None -> normalised 6-vector."""
+def normalise_previous(normalizer: MinMaxNormalizer, previous,
+                       first_previous: str = "home") -> np.ndarray:
+    """Previous executed grasp (5-vector, metres/radians) or None -> normalised 6-vector.
+    None (the first step) gives the home pose or zeros, as ``first_previous`` says."""
     if previous is None:
-        return NO_PREVIOUS.copy()
+        if first_previous == "zeros":
+            return NO_PREVIOUS.copy()
+        if first_previous != "home":
+            raise ValueError(f"first_previous must be 'home' or 'zeros', got {first_previous!r}")
+        previous = AUTHORS_HOME_GRASP
     norm = normalizer.normalize(np.concatenate([np.asarray(previous, np.float64)[:5], [-1.0]]))
     norm[5] = -1.0
     return norm

@@ -182,28 +182,60 @@ class PointBERT(nn.Module):
         return self.head(feature)
 
 
+# Pretraining heads of the official Point_BERT/MaskTransformer that our encoder does not have;
+# the official PointTransformer.load_model_from_ckpt skips transformer_q.cls_head the same way.
+_OFFICIAL_SKIPPED = ("cls_head",)
+
+
+def map_pointbert_keys(state_dict: dict) -> tuple[dict, list]:
+    """Official Point-BERT key names -> ours, as the official ``load_model_from_ckpt`` maps them:
+    every ``module.`` removed (DataParallel), ``transformer_q.`` (the query encoder of the
+    pretraining model) and ``base_model.`` stripped. Returns (mapped, dropped): ``dropped``
+    are the keys that are not the query encoder's (``transformer_k.*`` momentum copy,
+    ``dvae.*``, ``queue``, ``transformer_q.cls_head.*``), under their names without ``module.``.
+    A checkpoint already in our names (no prefix) maps to itself."""
+    mapped, dropped = {}, []
+    for key, value in state_dict.items():
+        key = key.replace("module.", "")
+        if key.startswith("transformer_q."):
+            key = key[len("transformer_q."):]
+            if key.startswith(_OFFICIAL_SKIPPED):
+                dropped.append(key)
+                continue
+        elif key.startswith("base_model."):
+            key = key[len("base_model."):]
+        elif key.startswith(("transformer_k.", "dvae.", "queue")):
+            dropped.append(key)
+            continue
+        mapped[key] = value
+    return mapped, dropped
+
+
 def load_pointbert_checkpoint(model: PointBERT, path) -> dict:
     """Load an official Point-BERT checkpoint (``Point-BERT.pth``) into the encoder.
 
-    Weights live under ``base_model`` (or ``model``/``state_dict``); ``module.`` and
-    ``transformer_q.``/``base_model.`` prefixes are stripped. Returns
-    {'loaded': [...], 'missing': [...], 'unexpected': [...]} (shape mismatches count as
-    unexpected), so a caller can report what did not load (e.g. our projection head).
+    Weights live under ``base_model`` (or ``model``/``state_dict``), key names mapped by
+    ``map_pointbert_keys``. Returns {'loaded', 'missing', 'unexpected', 'mismatched'}: keys
+    loaded; ours that got nothing (e.g. our projection head ``head.*``); the file's that we do
+    not have; ours whose shape differs ('name: file shape vs ours'; a compact encoder keeps
+    only the matching ones). Mismatched keys are listed in 'unexpected' too.
+    The file is a pickle (torch.load, weights_only=False): load only checkpoints you trust.
     """
     ckpt = torch.load(path, map_location="cpu", weights_only=False)
     for key in ("base_model", "model", "state_dict"):
         if isinstance(ckpt, dict) and key in ckpt and isinstance(ckpt[key], dict):
             ckpt = ckpt[key]
             break
-    cleaned = {}
-    for k, v in ckpt.items():
-        for prefix in ("module.", "transformer_q.", "base_model."):
-            if k.startswith(prefix):
-                k = k[len(prefix):]
-        cleaned[k] = v
+    if not isinstance(ckpt, dict) or not all(torch.is_tensor(v) for v in ckpt.values()):
+        raise ValueError(f"{path}: not a Point-BERT state dict (expected tensors under "
+                         f"'base_model')")
+    mapped, dropped = map_pointbert_keys(ckpt)
     own = model.state_dict()
-    loadable = {k: v for k, v in cleaned.items() if k in own and own[k].shape == v.shape}
+    loadable = {k: v for k, v in mapped.items() if k in own and own[k].shape == v.shape}
+    mismatched = [f"{k}: {tuple(v.shape)} vs {tuple(own[k].shape)}" for k, v in mapped.items()
+                  if k in own and own[k].shape != v.shape]
     model.load_state_dict(loadable, strict=False)
     return {"loaded": sorted(loadable),
             "missing": sorted(k for k in own if k not in loadable),
-            "unexpected": sorted(k for k in cleaned if k not in loadable)}
+            "unexpected": sorted([k for k in mapped if k not in loadable] + dropped),
+            "mismatched": sorted(mismatched)}

@@ -60,4 +60,4 @@ class SculptDiffPolicy(nn.Module):
                                     steps or self.cfg.inference_steps)
 
     def normalise_previous(self, previous) -> np.ndarray:
-        return normalise_previous(self.normalizer, previous)
+        return normalise_previous(self.normalizer, previous, self.cfg.first_previous)

@@ -7,6 +7,10 @@ from dataclasses import asdict, dataclass, field
 from .pointbert import EncoderConfig
 
 ACTION_DIM = 6      # x, y, z, yaw, width, stop flag
+FIRST_PREVIOUS = ("home", "zeros")
+# What a checkpoint's config.json means when it lacks a key added later: the behaviour it was
+# trained with, not today's default.
+CHECKPOINT_DEFAULTS = {"first_previous": "zeros"}
 
 
 @dataclass
@@ -29,10 +33,20 @@ class PolicyConfig:
     act_heads: int = 4
     act_latent: int = 32
     act_kl_weight: float = 10.0
+    # The previous-action input when there is no previous grasp (the first step): "home" is
+    # the authors' (their home pose, normalised, stop flag -1; conditioning.py); "zeros" is
+    # what checkpoints written before this option used (mid-range, flag 0).
+    first_previous: str = "home"
+
+    def __post_init__(self):
+        if self.first_previous not in FIRST_PREVIOUS:
+            raise ValueError(f"policy config first_previous must be one of {FIRST_PREVIOUS}, "
+                             f"got {self.first_previous!r}")
 
     @classmethod
-    def from_dict(cls, d: dict) -> "PolicyConfig":
-        d = dict(d)
+    def from_dict(cls, d: dict, missing: dict | None = None) -> "PolicyConfig":
+        """``missing``: values for keys ``d`` lacks (CHECKPOINT_DEFAULTS for saved configs)."""
+        d = {**(missing or {}), **d}
         enc = EncoderConfig(**d.pop("encoder", {}))
         known = set(cls.__dataclass_fields__)
         unknown = set(d) - known

@@ -1,6 +1,10 @@
 """Policies by spec, for policy_server and sculpt-eval.
 
   <checkpoint dir>        the diffusion policy or ACT (a directory written by sculpt-train)
+  <checkpoint dir>?sampler=ddpm|ddim&steps=K
+                          a diffusion checkpoint with another sampler than its config.json's:
+                          ddpm (all train steps, as the paper; steps, if given, must equal
+                          them) or ddim with K steps (1 <= K <= train steps)
   heuristic[:radial|linear]
   vinn:<checkpoint dir>:<dataset dir>   nearest neighbours in that checkpoint's latent space
 """
@@ -10,9 +14,40 @@ from sculpt_msgs_py.cell_config import CellConfig, load_cell
 from sculpt_msgs_py.paths import model_path
 
 
+SPEC_OPTIONS = ("sampler", "steps")
+
+
+def split_spec_options(spec: str) -> tuple[str, dict]:
+    """'models/compact?sampler=ddim&steps=10' -> ('models/compact', {'sampler': 'ddim',
+    'steps': 10}); ValueError naming the spec for an unknown option or a bad value."""
+    base, sep, query = spec.partition("?")
+    options = {}
+    if not sep:
+        return base, options
+    for item in filter(None, query.split("&")):
+        key, eq, value = item.partition("=")
+        if not eq or key not in SPEC_OPTIONS:
+            raise ValueError(f"policy {spec!r}: option {item!r} is not one of "
+                             f"{'=..., '.join(SPEC_OPTIONS)}=...")
+        if key in options:
+            raise ValueError(f"policy {spec!r}: option {key!r} given twice")
+        if key == "steps":
+            if not value.isdigit() or int(value) < 1:
+                raise ValueError(f"policy {spec!r}: steps must be a whole number >= 1, "
+                                 f"got {value!r}")
+            options[key] = int(value)
+        else:
+            options[key] = value
+    return base, options
+
+
 def make_predictor(spec: str, device: str = "cpu", cell: CellConfig | None = None):
     """The Predictor (prediction.py) a spec names."""
+    spec, options = split_spec_options(spec)
     kind, _, arg = spec.partition(":")
+    if options and kind in ("heuristic", "vinn"):
+        raise ValueError(f"policy {spec!r}: {kind} has no sampler; sampler/steps apply to "
+                         f"diffusion checkpoints only")
     if kind == "heuristic":
         from .heuristic import HeuristicPolicy
         return HeuristicPolicy(arg or "radial", (cell or load_cell()).workspace)
@@ -27,4 +62,4 @@ def make_predictor(spec: str, device: str = "cpu", cell: CellConfig | None = Non
     path = model_path(spec)
     if not (path / "config.json").is_file():
         raise ValueError(f"policy {spec!r}: no checkpoint at {path} (and not a baseline name)")
-    return CheckpointPredictor(path, device=device)
+    return CheckpointPredictor(path, device=device, **options)

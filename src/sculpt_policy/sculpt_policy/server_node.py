@@ -1,7 +1,9 @@
 """policy_server: sculpt_msgs/srv/PredictGrasps on /sculpt/predict_grasps.
 
 Parameters name one or more policies as ``name=spec`` strings, where spec is a checkpoint
-directory (diffusion policy or ACT) or a baseline (see sculpt_policy.registry); the request's
+directory (diffusion policy or ACT) or a baseline (see sculpt_policy.registry); a diffusion
+checkpoint takes its sampler per policy as ``name=DIR?sampler=ddpm|ddim&steps=K`` (else its
+config.json's; a bad one stops the node with the reason); the request's
 ``policy`` field picks one ("" = ``default_policy``, else the first). Requests are validated
 (x, y, z present and finite, no duplicated fields, min_points <= points <= max_points, every
 point within ``max_coordinate`` of the base frame's origin, state and goal in the cell's base
@@ -120,8 +122,11 @@ class PolicyServer(Node):
                             callback_group=MutuallyExclusiveCallbackGroup())
         attach_diagnostics(self, self.diagnostics, diagnostics_period)
         points = {n: self.policy_points(n) or "all" for n in self.predictors}
+        samplers = {n: p.sampler_name for n, p in self.predictors.items()
+                    if hasattr(p, "sampler_name")}
         self.get_logger().info(f"serving {sorted(self.predictors)} (default {self.default}) "
-                               f"on {service}; points sampled per cloud: {points}")
+                               f"on {service}; points sampled per cloud: {points}; "
+                               f"samplers: {samplers}")
 
     def policy_points(self, name: str) -> int:
         """How many points the policy samples from each cloud (0: it uses all of them)."""

@@ -2,6 +2,13 @@
 
     sculpt-train --config policy/compact.yaml --data DATA_DIR --out CKPT_DIR \
         [--set train.steps=500 policy.encoder.depth=2 ...] [--resume] [--device auto|cpu|cuda]
+        [--pointbert Point-BERT.pth] [--normalizer fitted|official]
+
+``--pointbert``: start the encoder from Point-BERT pretrained weights (the official
+checkpoint's key names; loaded, missing and unexpected keys are printed and saved in the
+checkpoint's meta). ``--normalizer official``: the authors' fixed action ranges instead of
+ranges fitted on the data; the data must fit them (else an error naming the dimension).
+Both also as ``train.pointbert`` / ``train.normalizer`` in the config.
 
 Multi-GPU: ``torchrun --nproc_per_node=N $(which sculpt-train) ...`` (DDP; rank 0 logs and
 saves). Writes CKPT_DIR/{model.safetensors, config.json, training_state.pt} (EMA weights are
@@ -28,7 +35,8 @@ from sculpt_msgs_py.paths import config_path
 from .checkpoint import load_training_state, save_checkpoint
 from .demo_files import SHAPE_DIRS, read_demos
 from .models import build_policy
-from .normalizer import MinMaxNormalizer
+from .normalizer import MinMaxNormalizer, check_within, fraction_outside, official_normalizer
+from .pointbert import load_pointbert_checkpoint
 from .policy_config import PolicyConfig
 from .training_samples import DemoDataset, all_action_rows
 
@@ -106,11 +114,18 @@ def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=Tr
     centre = load_cell().stage.centre_xy     # rotation augmentation about the stage axis
     out_dir = Path(out_dir)
     state = load_training_state(out_dir) if resume else None
+    normalizer_kind = tcfg.get("normalizer", "fitted")
     if state is not None:
         normalizer = MinMaxNormalizer.from_dict(state["normalizer"])
     else:
-        normalizer = MinMaxNormalizer.fit(all_action_rows(train_demos, centre), margin=0.02)
-    model = build_policy(pcfg, normalizer).to(dev)
+        normalizer = make_normalizer(normalizer_kind, train_demos, centre, also_check=val_demos,
+                                     log=print if rank == 0 else None)
+    model = build_policy(pcfg, normalizer)
+    pointbert_report = None
+    if tcfg.get("pointbert") and state is None:      # on resume the saved weights win
+        pointbert_report = init_encoder_from_pointbert(model, tcfg["pointbert"],
+                                                       log=print if rank == 0 else None)
+    model = model.to(dev)
     ema = EMA(model, float(tcfg.get("ema_power", 0.75)))
     opt = torch.optim.AdamW(model.parameters(), lr=float(tcfg["lr"]),
                             weight_decay=float(tcfg["weight_decay"]))
@@ -128,14 +143,15 @@ def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=Tr
     net = torch.nn.parallel.DistributedDataParallel(model) if distributed else model
     batch = int(tcfg["batch_size"])
     train_set = DemoDataset(train_demos, normalizer, pcfg.horizon, pcfg.num_points, centre,
-                            augment=True, seed=seed + 1000 * rank + start)
+                            augment=True, seed=seed + 1000 * rank + start,
+                            first_previous=pcfg.first_previous)
     sampler = torch.utils.data.RandomSampler(train_set, replacement=True,
                                              num_samples=(steps - start) * batch)
     loader = torch.utils.data.DataLoader(train_set, batch_size=batch, sampler=sampler,
                                          num_workers=int(tcfg.get("num_workers", 0)),
                                          drop_last=True)
     val_set = DemoDataset(val_demos or train_demos, normalizer, pcfg.horizon, pcfg.num_points,
-                          centre, augment=False, seed=12345)
+                          centre, augment=False, seed=12345, first_previous=pcfg.first_previous)
     use_bf16 = bool(tcfg.get("bf16", False))
     log_path = out_dir / "train_log.csv"
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -156,7 +172,8 @@ def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=Tr
             return
         save_checkpoint(out_dir, ema.model, meta={
             "step": step, "loss": last_loss, "val_loss": val_loss, "config": cfg,
-            "data": str(data_dir)}, training_state={
+            "data": str(data_dir), "normalizer": normalizer_kind,
+            "pointbert": pointbert_report}, training_state={
             "model": model.state_dict(), "ema": ema.model.state_dict(), "ema_step": ema.step,
             "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "step": step,
             "normalizer": normalizer.to_dict()})
@@ -190,6 +207,68 @@ def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=Tr
             "samples_per_s": (step - start) * batch / max(seconds, 1e-9)}
 
 
+NORMALIZERS = ("fitted", "official")
+
+
+def make_normalizer(kind: str, demos, centre_xy, also_check=(), log=print) -> MinMaxNormalizer:
+    """``fitted``: min-max of every action of ``demos`` under the rotation augmentation (2 %
+    margin). ``official``: the authors' fixed ranges; every recorded grasp of ``demos`` and
+    ``also_check`` (the validation demos) must lie in them (ValueError
+    naming the dimension and the data's range). Rotated copies may leave them (the authors'
+    own augmentation does too); how many do is logged, the sampler clips those to the range."""
+    rows = all_action_rows(demos, centre_xy)
+    if kind == "fitted":
+        return MinMaxNormalizer.fit(rows, margin=0.02)
+    if kind != "official":
+        raise ValueError(f"normalizer must be one of {NORMALIZERS}, got {kind!r}")
+    normalizer = official_normalizer()
+    checked = list(demos) + list(also_check)
+    recorded = np.concatenate([d.actions for d in checked])
+    check_within(normalizer, recorded, what=f"the recorded grasps of {len(checked)} demos")
+    outside = fraction_outside(normalizer, rows)
+    if log and outside:
+        log(f"normalizer official: {outside:.1%} of the rotation-augmented actions leave the "
+            f"official ranges (they normalise beyond [-1, 1])")
+    return normalizer
+
+
+# Parts of the pretraining model that are never ours: listed as one entry each in the log.
+_DISCARDED_PARTS = ("transformer_k.", "dvae.")
+
+
+def summarise_keys(keys) -> list:
+    """Keys for the log: the momentum encoder and the dVAE as 'transformer_k.* (N)'."""
+    out = [k for k in keys if not k.startswith(_DISCARDED_PARTS)]
+    for part in _DISCARDED_PARTS:
+        n = sum(k.startswith(part) for k in keys)
+        if n:
+            out.append(f"{part}* ({n})")
+    return out
+
+
+def init_encoder_from_pointbert(model, path, log=print) -> dict:
+    """Load Point-BERT weights into ``model.encoder``; print what loaded and what did not.
+    Raises if nothing loaded (a wrong file would otherwise train silently from scratch)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"--pointbert {path}: no such file")
+    report = load_pointbert_checkpoint(model.encoder, path)
+    if not report["loaded"]:
+        raise ValueError(f"--pointbert {path}: no key matched the encoder (unexpected: "
+                         f"{report['unexpected'][:8]}...; shape mismatches: "
+                         f"{report['mismatched'][:8]})")
+    if log:
+        total = len(model.encoder.state_dict())
+        log(f"pointbert {path}: loaded {len(report['loaded'])} of {total} encoder tensors")
+        for what in ("missing", "mismatched", "unexpected"):
+            if report[what]:
+                log(f"pointbert {what} ({len(report[what])}): "
+                    f"{', '.join(summarise_keys(report[what]))}")
+    # The meta keeps what did not load; the discarded pretraining parts only as a count.
+    return {"path": str(path), "loaded": len(report["loaded"]), "missing": report["missing"],
+            "mismatched": report["mismatched"], "unexpected": len(report["unexpected"])}
+
+
 @torch.no_grad()
 def validation_loss(model, dataset, batch: int, device, batches: int = 4) -> float:
     """Mean loss of the EMA model on held-out demos, same noise every time (comparable)."""
@@ -213,8 +292,17 @@ def main(argv=None) -> None:
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
     parser.add_argument("--resume", action="store_true")
     parser.add_argument("--device", default="auto")
+    parser.add_argument("--pointbert", type=Path, metavar="PATH",
+                        help="initialise the encoder from Point-BERT pretrained weights")
+    parser.add_argument("--normalizer", choices=NORMALIZERS,
+                        help="action ranges: fitted on the data (default) or the authors' "
+                             "fixed ones (official)")
     args = parser.parse_args(argv)
     cfg = load_config(args.config, args.set)
+    if args.pointbert:
+        cfg["train"]["pointbert"] = str(args.pointbert)
+    if args.normalizer:
+        cfg["train"]["normalizer"] = args.normalizer
     summary = train(cfg, args.data, args.out, args.device, args.resume)
     print(f"trained {summary['steps']} steps in {summary['seconds']:.0f} s "
           f"({summary['samples_per_s']:.1f} samples/s): loss {summary['loss']:.4f}, "

@@ -1,11 +1,11 @@
 """Training samples from demonstrations, with the paper's rotation augmentation.
 
-A sample: (state_j, goal, previous action a_{j-1} (or none), chunk a_j .. a_{j+H-1}), at a
-random start step j, rotated by a random whole degree about the vertical axis through the
-stage centre: state, goal and actions together (xy rotated, yaw offset and wrapped with the
-gripper's half-turn symmetry). Chunks past the last grasp are padded with the last action and
-the stop flag +1 (the reference code never trains its stop token). 360 rotations x steps of
-each demo, drawn on the fly.
+A sample: (state_j, goal, previous action a_{j-1} (the authors' home pose at j = 0), chunk a_j
+.. a_{j+H-1}), at a random start step j, rotated by a random whole degree about the vertical
+axis through the stage centre: state, goal and actions together (xy rotated, yaw offset and
+wrapped with the gripper's half-turn symmetry). Chunks past the last grasp are padded with the
+last action and the stop flag +1 (the reference code never trains its stop token). 360
+rotations x steps of each demo, drawn on the fly.
 """
 from __future__ import annotations
 
@@ -60,8 +60,9 @@ class DemoDataset(torch.utils.data.Dataset):
     """Indexes (demo, step, rotation); ``length`` is 360 x steps summed over demos."""
 
     def __init__(self, demos, normalizer, horizon: int, num_points: int, centre_xy,
-                 augment: bool = True, seed: int = 0):
+                 augment: bool = True, seed: int = 0, first_previous: str = "home"):
         self.demos = demos
+        self.first_previous = first_previous     # step 0's previous action (conditioning.py)
         self.normalizer = normalizer
         self.horizon, self.num_points = horizon, num_points
         self.centre_xy = np.asarray(centre_xy, np.float64)
@@ -87,7 +88,9 @@ class DemoDataset(torch.utils.data.Dataset):
         raw = chunk_with_stop(actions, j, self.horizon)
         chunk = self.normalizer.normalize(raw)
         chunk[:, 5] = raw[:, 5]           # the stop flag stays exactly -1 / +1
-        prev = normalise_previous(self.normalizer, actions[j - 1] if j else None)
+        # Step 0 conditions on the (unrotated) home pose, as the authors' dataset.py does.
+        prev = normalise_previous(self.normalizer, actions[j - 1] if j else None,
+                                  self.first_previous)
         return (torch.from_numpy(state), torch.from_numpy(goal),
                 torch.from_numpy(prev.astype(np.float32)),
                 torch.from_numpy(chunk.astype(np.float32)))

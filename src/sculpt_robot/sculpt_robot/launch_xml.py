@@ -226,6 +226,7 @@ class _Reader:
                 self._fail(root, f"the root element must be <launch>, not <{root.tag}>")
             self._check_attrs(root, {"version"})
             self._collect_declarations(root)
+            self._check_structure(root.children)
             self._actions(root.children, scope)
         finally:
             self.files.pop()
@@ -305,20 +306,27 @@ class _Reader:
 
     # -- actions
 
-    def _actions(self, elements: list, scope: _Scope) -> None:
+    def _check_structure(self, elements: list) -> None:
+        """Tags and attributes of the whole file, also inside groups whose condition is false
+        (as ros2 launch parses everything before it runs anything)."""
         for element in elements:
             if element.tag not in _ACTIONS:
                 self._fail(element, f"bringup does not know <{element.tag}> "
                                     f"(it reads: {', '.join(sorted(_ACTIONS))})")
             attributes, required = _ACTIONS[element.tag]
             self._check_attrs(element, attributes | _CONDITIONS, required)
-            if element.tag != "group":
-                children = _CHILDREN.get(element.tag, {})
-                for child in element.children:
-                    if child.tag not in children:
-                        self._fail(child, f"bringup does not know <{child.tag}> "
-                                          f"inside <{element.tag}>")
-                    self._check_attrs(child, *children[child.tag])
+            if element.tag == "group":
+                self._check_structure(element.children)
+                continue
+            children = _CHILDREN.get(element.tag, {})
+            for child in element.children:
+                if child.tag not in children:
+                    self._fail(child, f"bringup does not know <{child.tag}> "
+                                      f"inside <{element.tag}>")
+                self._check_attrs(child, *children[child.tag])
+
+    def _actions(self, elements: list, scope: _Scope) -> None:
+        for element in elements:
             if self._condition(element, scope):
                 getattr(self, "_" + element.tag)(element, scope)
 

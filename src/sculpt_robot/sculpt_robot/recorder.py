@@ -3,8 +3,10 @@ record directory (sculpt_robot.bag holds the format and its crash safety).
 
     recorder = EpisodeRecorder(record_dir)        # repairs episodes a killed recorder left
     recorder.start("x", goal_msg, now_ns)         # <record_dir>/x_<date>_<time>[_<k>]
+                                                  # (goal_msg None: recorder.goal() later)
     recorder.state(camera_msgs, fused_msg, now_ns)   # one state: its camera clouds + fused cloud
     recorder.grasp(grasp_msg, now_ns)             # after each executed grasp
+    recorder.goal(goal_msg, now_ns)               # a goal known only at the end (teaching)
     recorder.close()
 """
 from __future__ import annotations
@@ -52,8 +54,13 @@ class EpisodeRecorder:
             path = self.record_dir / f"{base}_{k}"
         self.record_dir.mkdir(parents=True, exist_ok=True)
         self.writer, self.path = EpisodeWriter(path), path
-        self.writer.write(GOAL_TOPIC, goal_msg, stamp_ns)
+        if goal_msg is not None:
+            self.writer.write(GOAL_TOPIC, goal_msg, stamp_ns)
         return path
+
+    def goal(self, goal_msg, stamp_ns: int) -> None:
+        if self.writer is not None:
+            self.writer.write(GOAL_TOPIC, goal_msg, stamp_ns)
 
     def state(self, camera_msgs: dict, fused_msg, stamp_ns: int) -> None:
         """{topic: PointCloud2} of the cameras behind this state, and the fused cloud."""

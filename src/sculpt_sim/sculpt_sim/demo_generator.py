@@ -2,6 +2,9 @@
 
     sculpt-gen-demos OUT_DIR [--per-shape 10] [--shapes x line cone] [--observation cameras]
     sculpt-gen-demos --make-goals      # rewrite config/goals/{x,line,cone}.npy
+
+The files mean what the authors' mean (sculpt_policy.demo_files: rz is the hand's rotation,
+the goal is in each trajectory), so their loader reads them too.
 """
 from __future__ import annotations
 
@@ -53,25 +56,19 @@ def generate(out: Path, per_shape: int, shapes, observation: str, seed: int,
     for shape in shapes:
         goal = load_goal(shape)
         name = SHAPE_DIRS[shape]
-        np.save(_mkdir(out / name) / "goal.npy", goal)
         finals, times = [], []
         for k in tqdm(range(per_shape), desc=f"{shape} demos", unit="demo"):
             sim.reset(int(rng.integers(1 << 31)), jitter=0.002)
             grasps = demonstration(shape, sim.cell.stage.centre, sim.cell.stage.top_z, rng)
             states, t = run_demonstration(sim, grasps, observation)
             split = "Test" if k >= per_shape - n_test else "Train"
-            write_demo(out, name, split, k, states, grasps)
+            write_demo(out, name, split, k, states, grasps, goal)
             finals.append(all_metrics(states[-1], goal))
             times += t
         report[shape] = {m: [float(np.mean([f[m] for f in finals])),
                              float(np.std([f[m] for f in finals]))] for m in finals[0]}
         report[shape]["grasp_time_s"] = [float(np.mean(times)), float(np.max(times))]
     return report
-
-
-def _mkdir(p: Path) -> Path:
-    p.mkdir(parents=True, exist_ok=True)
-    return p
 
 
 def main(argv=None) -> None:

@@ -1,0 +1,329 @@
+"""Training fidelity options (issue 14, item 4): Point-BERT pretrained weights, the authors'
+fixed normaliser, the authors' first-step previous action, and the per-policy sampler."""
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from sculpt_policy.checkpoint import load_checkpoint, save_checkpoint
+from sculpt_policy.conditioning import normalise_previous
+from sculpt_policy.demo_files import Demo, write_demo
+from sculpt_policy.normalizer import (OFFICIAL_HIGH, OFFICIAL_LOW, MinMaxNormalizer,
+                                      check_within, official_normalizer)
+from sculpt_policy.pointbert import (EncoderConfig, PointBERT, load_pointbert_checkpoint,
+                                     map_pointbert_keys)
+from sculpt_policy.policy import SculptDiffPolicy
+from sculpt_policy.policy_config import PolicyConfig
+from sculpt_policy.registry import make_predictor, split_spec_options
+from sculpt_policy.train import main as train_main
+from sculpt_policy.train import make_normalizer
+from sculpt_policy.training_samples import DemoDataset
+
+TINY = {"name": "tiny", "num_points": 128, "horizon": 4,
+        "encoder": {"num_group": 8, "group_size": 16, "encoder_dims": 32,
+                    "pointnet_dims": [16, 32, 32], "trans_dim": 32, "depth": 2,
+                    "num_heads": 2, "head_dims": [64, 32], "drop_path": 0.0},
+        "down_dims": [32, 64], "kernel_size": 3, "n_groups": 4, "step_embed_dim": 16,
+        "train_steps": 20, "sampler": "ddim", "inference_steps": 5, "cloud_scale": 0.1}
+CENTRE = (0.6, 0.0)
+
+
+# --- Point-BERT: a synthetic checkpoint with the official key names -----------------------
+
+def official_transformer_keys(trans_dim, encoder_dims, depth, pointnet=(128, 256, 512),
+                              num_tokens=64, cls_dim=16) -> dict:
+    """name -> shape of the official MaskTransformer (Point-BERT models/Point_BERT.py and
+    dvae.py's Encoder), written out from the official module definitions, not from ours."""
+    d0, d1, d2 = pointnet
+    shapes = {"cls_token": (1, 1, trans_dim), "mask_token": (1, 1, trans_dim),
+              "cls_pos": (1, 1, trans_dim)}
+    for conv, (cin, mid, cout) in {"first_conv": (3, d0, d1),
+                                   "second_conv": (2 * d1, d2, encoder_dims)}.items():
+        p = f"encoder.{conv}"
+        shapes.update({f"{p}.0.weight": (mid, cin, 1), f"{p}.0.bias": (mid,),
+                       f"{p}.1.weight": (mid,), f"{p}.1.bias": (mid,),
+                       f"{p}.1.running_mean": (mid,), f"{p}.1.running_var": (mid,),
+                       f"{p}.1.num_batches_tracked": (), f"{p}.3.weight": (cout, mid, 1),
+                       f"{p}.3.bias": (cout,)})
+    shapes.update({"reduce_dim.weight": (trans_dim, encoder_dims), "reduce_dim.bias": (trans_dim,),
+                   "pos_embed.0.weight": (128, 3), "pos_embed.0.bias": (128,),
+                   "pos_embed.2.weight": (trans_dim, 128), "pos_embed.2.bias": (trans_dim,),
+                   "norm.weight": (trans_dim,), "norm.bias": (trans_dim,),
+                   "lm_head.weight": (num_tokens, trans_dim), "lm_head.bias": (num_tokens,),
+                   "cls_head.0.weight": (cls_dim, trans_dim), "cls_head.0.bias": (cls_dim,),
+                   "cls_head.2.weight": (cls_dim, cls_dim), "cls_head.2.bias": (cls_dim,)})
+    for i in range(depth):
+        b = f"blocks.blocks.{i}"
+        shapes.update({f"{b}.norm1.weight": (trans_dim,), f"{b}.norm1.bias": (trans_dim,),
+                       f"{b}.attn.qkv.weight": (3 * trans_dim, trans_dim),   # qkv_bias=False
+                       f"{b}.attn.proj.weight": (trans_dim, trans_dim),
+                       f"{b}.attn.proj.bias": (trans_dim,),
+                       f"{b}.norm2.weight": (trans_dim,), f"{b}.norm2.bias": (trans_dim,),
+                       f"{b}.mlp.fc1.weight": (4 * trans_dim, trans_dim),
+                       f"{b}.mlp.fc1.bias": (4 * trans_dim,),
+                       f"{b}.mlp.fc2.weight": (trans_dim, 4 * trans_dim),
+                       f"{b}.mlp.fc2.bias": (trans_dim,)})
+    return shapes
+
+
+def official_checkpoint(enc_cfg: dict, seed=0, **sizes) -> dict:
+    """A Point-BERT.pth as the official pretraining saves it: {'base_model': state dict of
+    Point_BERT under DataParallel ('module.'), with transformer_q, its momentum copy
+    transformer_k (other values, must not load), the dVAE and the MoCo queue}."""
+    sizes = sizes or dict(trans_dim=enc_cfg["trans_dim"], encoder_dims=enc_cfg["encoder_dims"],
+                          depth=enc_cfg["depth"], pointnet=tuple(enc_cfg["pointnet_dims"]))
+    gen = torch.Generator().manual_seed(seed)
+    base = {}
+    for name, shape in official_transformer_keys(**sizes).items():
+        value = torch.randn(shape, generator=gen) if shape else torch.tensor(7)
+        if name.endswith("running_var"):      # BatchNorm variances are positive
+            value = value.abs() + 0.5
+        base[f"module.transformer_q.{name}"] = value
+        base[f"module.transformer_k.{name}"] = value + 100.0 if shape else value
+    base["module.dvae.encoder.first_conv.0.weight"] = torch.zeros(128, 3, 1)
+    base["module.queue"] = torch.zeros(16, 32)
+    base["module.queue_ptr"] = torch.zeros(1, dtype=torch.long)
+    return {"base_model": base, "epoch": 300, "optimizer": {}}
+
+
+def test_official_key_names_map_to_the_query_encoder():
+    mapped, dropped = map_pointbert_keys(official_checkpoint(TINY["encoder"])["base_model"])
+    assert "blocks.blocks.1.attn.qkv.weight" in mapped and "cls_token" in mapped
+    assert "encoder.second_conv.3.weight" in mapped and "mask_token" in mapped
+    assert not any(k.startswith(("transformer_", "module.", "dvae", "queue")) for k in mapped)
+    assert {"cls_head.0.weight", "queue", "queue_ptr", "dvae.encoder.first_conv.0.weight",
+            "transformer_k.cls_token"} <= set(dropped)
+    # Our own names (a checkpoint we saved) and the finetuned layout map to themselves.
+    assert map_pointbert_keys({"base_model.norm.weight": 1, "norm.bias": 2})[0] == \
+        {"norm.weight": 1, "norm.bias": 2}
+
+
+def test_pointbert_checkpoint_loads_every_matching_tensor(tmp_path, capsys):
+    ckpt = official_checkpoint(TINY["encoder"])
+    torch.save(ckpt, tmp_path / "Point-BERT.pth")
+    enc = PointBERT(EncoderConfig(**TINY["encoder"]))
+    report = load_pointbert_checkpoint(enc, tmp_path / "Point-BERT.pth")
+    base = ckpt["base_model"]
+    for name, value in enc.state_dict().items():
+        if name.startswith("head."):          # our projection head: not in Point-BERT
+            assert name in report["missing"]
+        else:                                  # from transformer_q, not its momentum copy
+            torch.testing.assert_close(value, base[f"module.transformer_q.{name}"])
+    assert report["missing"] == sorted(k for k in enc.state_dict() if k.startswith("head."))
+    assert "mask_token" in report["unexpected"] and "lm_head.weight" in report["unexpected"]
+    assert report["mismatched"] == []
+
+
+def test_paper_sized_checkpoint_into_compact_encoder_reports_shape_mismatches(tmp_path):
+    ckpt = official_checkpoint(TINY["encoder"], trans_dim=384, encoder_dims=256, depth=2)
+    torch.save(ckpt, tmp_path / "Point-BERT.pth")
+    enc = PointBERT(EncoderConfig(**TINY["encoder"]))
+    report = load_pointbert_checkpoint(enc, tmp_path / "Point-BERT.pth")
+    # Only the shape-independent first layer of the positional embedding fits (3 -> 128),
+    # and the BatchNorm step counters (scalars).
+    assert [k for k in report["loaded"] if not k.endswith("num_batches_tracked")] == \
+        ["pos_embed.0.bias", "pos_embed.0.weight"]
+    assert "cls_token: (1, 1, 384) vs (1, 1, 32)" in report["mismatched"]
+    assert "cls_token" in report["missing"] and "cls_token" in report["unexpected"]
+
+
+# --- demonstrations for the normaliser and the training run -------------------------------
+
+def toy_demos(n=3, grasps=3, seed=0, z=0.14) -> list:
+    rng = np.random.default_rng(seed)
+    demos = []
+    for k in range(n):
+        states = (rng.normal(0, 0.015, (grasps + 1, 256, 3)) + [0.63, 0.0, 0.13]).astype(
+            np.float32)
+        actions = np.column_stack([rng.uniform(0.6, 0.66, grasps), rng.uniform(-0.03, 0.03, grasps),
+                                   np.full(grasps, z), rng.uniform(-1.5, 1.5, grasps),
+                                   rng.uniform(0.01, 0.04, grasps)])
+        demos.append(Demo("X", "Train" if k < n - 1 else "Test", f"Trajectory{k}", states,
+                          actions, states[-1].copy()))
+    return demos
+
+
+def test_official_normalizer_has_the_authors_ranges_and_checks_the_data():
+    demos = toy_demos()
+    norm = make_normalizer("official", demos, CENTRE, log=None)
+    np.testing.assert_allclose(norm.low, OFFICIAL_LOW)
+    np.testing.assert_allclose(norm.high, OFFICIAL_HIGH)
+    # The authors' dataset.py: x 0.56..0.70 -> [-1, 1], width 0.005..0.05.
+    np.testing.assert_allclose(norm.normalize(np.array([0.56, 0.062, 0.165, 0.0, 0.05, 1.0])),
+                               [-1, 1, 1, 0, 1, 1], atol=1e-12)
+    assert not np.allclose(make_normalizer("fitted", demos, CENTRE).low, OFFICIAL_LOW)
+    low_z = toy_demos(z=0.118)            # our cell's squeezes go lower than the authors'
+    with pytest.raises(ValueError, match=r"action dimension 2 \(z\).*\[0\.118, 0\.118\].*"
+                                         r"range is \[0\.125, 0\.165\]"):
+        make_normalizer("official", low_z[:2], CENTRE, also_check=low_z[2:], log=None)
+    with pytest.raises(ValueError, match=r"dimension 4 \(width\).*\[0\.001, 0\.001\]"):
+        check_within(official_normalizer(), [[0.6, 0.0, 0.14, 0.0, 0.001]])
+    with pytest.raises(ValueError, match="normalizer must be one of"):
+        make_normalizer("authors", demos, CENTRE)
+
+
+# --- the first step's previous action --------------------------------------------------------
+
+def expected_home(norm: MinMaxNormalizer) -> np.ndarray:
+    """The authors' home pose (0.6, 0, 0.165, rz 0 -> closing yaw -90 deg, 0.05), normalised
+    by hand, stop flag -1."""
+    home = np.array([0.6, 0.0, 0.165, -math.pi / 2, 0.05])
+    low, high = norm.low[:5], norm.high[:5]
+    return np.append(2 * (home - low) / (high - low) - 1, -1.0)
+
+
+def test_first_training_sample_conditions_on_the_home_pose():
+    demos, norm = toy_demos(), official_normalizer()
+    np.testing.assert_allclose(expected_home(norm), [-3 / 7, 0, 1, -1, 1, -1], atol=1e-12)
+    items = DemoDataset(demos, norm, 4, 128, CENTRE, augment=True)
+    assert len(items) == 360 * 9
+    for item in (0, 5, 359):               # step 0 at rotations 0, 5, 359 degrees: unrotated
+        prev = items[item][2].numpy()
+        np.testing.assert_allclose(prev, expected_home(norm), atol=1e-6)
+    later = DemoDataset(demos, norm, 4, 128, CENTRE, augment=False)[1][2].numpy()
+    np.testing.assert_allclose(later, normalise_previous(norm, demos[0].actions[0]), atol=1e-6)
+    old = DemoDataset(demos, norm, 4, 128, CENTRE, augment=False, first_previous="zeros")
+    assert not old[0][2].any()
+
+
+def condition_seen_by_noise_net(predictor, previous=None):
+    """The previous-action slice of the conditioning vector the real U-Net receives."""
+    seen = []
+    hook = predictor.policy.noise_net.register_forward_hook(
+        lambda module, args, out: seen.append(args[2].detach().clone()))
+    try:
+        state = np.random.default_rng(1).normal(0, 0.01, (300, 3)) + [0.63, 0.0, 0.13]
+        predictor.predict(state, state, previous, seed=3)
+    finally:
+        hook.remove()
+    latent = predictor.policy.cfg.encoder.latent_dim
+    return seen, seen[0][0, latent:latent + 6].numpy()
+
+
+def test_inference_first_step_home_pose_and_old_checkpoints_keep_zeros(tmp_path):
+    torch.manual_seed(0)
+    norm = official_normalizer()
+    path = save_checkpoint(tmp_path / "new", SculptDiffPolicy(PolicyConfig.from_dict(TINY), norm))
+    new = make_predictor(str(path))
+    assert new.policy.cfg.first_previous == "home"
+    _, prev = condition_seen_by_noise_net(new)
+    np.testing.assert_allclose(prev, expected_home(norm), atol=1e-6)
+    grasp = [0.62, 0.01, 0.14, 0.3, 0.02]
+    _, prev = condition_seen_by_noise_net(new, grasp)
+    np.testing.assert_allclose(prev, normalise_previous(norm, grasp), atol=1e-6)
+    # A checkpoint written before the option (no first_previous in config.json): zeros.
+    doc = json.loads((path / "config.json").read_text())
+    del doc["policy"]["first_previous"]
+    (path / "config.json").write_text(json.dumps(doc))
+    old = make_predictor(str(path))
+    assert old.policy.cfg.first_previous == "zeros"
+    _, prev = condition_seen_by_noise_net(old)
+    np.testing.assert_array_equal(prev, np.zeros(6))
+
+
+# --- the sampler per policy ------------------------------------------------------------------
+
+def test_spec_sampler_and_steps_set_the_denoising_steps_run(tmp_path):
+    torch.manual_seed(0)
+    path = save_checkpoint(tmp_path / "tiny", SculptDiffPolicy(PolicyConfig.from_dict(TINY),
+                                                               official_normalizer()))
+    runs = {"": 5, "?sampler=ddim&steps=3": 3, "?steps=7": 7, "?sampler=ddpm": 20,
+            "?sampler=ddpm&steps=20": 20, "?sampler=ddim": 5}
+    for options, calls in runs.items():
+        predictor = make_predictor(f"{path}{options}")
+        seen, _ = condition_seen_by_noise_net(predictor)
+        assert len(seen) == calls, options
+    assert make_predictor(f"{path}?sampler=ddpm").sampler_name == "ddpm-20"
+    assert make_predictor(f"{path}?steps=3").sampler_name == "ddim-3"
+    assert split_spec_options("models/compact?sampler=ddim&steps=10") == \
+        ("models/compact", {"sampler": "ddim", "steps": 10})
+    bad = {"?sampler=euler": "sampler must be one of", "?steps=0": "steps must be a whole",
+           "?steps=two": "steps must be a whole", "?speed=2": "is not one of",
+           "?sampler=ddpm&steps=10": "ddpm runs all 20 train steps",
+           "?steps=21": "exceeds the model's 20 train steps",
+           "?steps=3&steps=4": "given twice"}
+    for options, message in bad.items():
+        with pytest.raises(ValueError, match=message):
+            make_predictor(f"{path}{options}")
+    with pytest.raises(ValueError, match="heuristic has no sampler"):
+        make_predictor("heuristic:radial?sampler=ddim")
+
+
+# --- sculpt-train with both options, a few real steps -------------------------------------
+
+def test_sculpt_train_from_pointbert_with_official_normalizer(tmp_path, capsys):
+    data = tmp_path / "demos"
+    for k, demo in enumerate(toy_demos(n=3)):
+        write_demo(data, "X", demo.split, k, demo.states, demo.actions, goal=demo.goal)
+    ckpt = official_checkpoint(TINY["encoder"], seed=4)
+    torch.save(ckpt, tmp_path / "Point-BERT.pth")
+    config = tmp_path / "tiny.yaml"
+    config.write_text(json.dumps({"policy": TINY, "train": {
+        "batch_size": 4, "lr": 0.0, "weight_decay": 0.0, "steps": 3, "val_every": 3,
+        "save_every": 100, "seed": 0, "shapes": ["x"]}}))
+    base = ["--config", str(config), "--data", str(data), "--device", "cpu",
+            "--pointbert", str(tmp_path / "Point-BERT.pth"), "--normalizer", "official"]
+    # lr 0: the weights saved after 3 steps are the pretrained ones (the init reached training).
+    train_main(base + ["--out", str(tmp_path / "frozen")])
+    printed = capsys.readouterr().out
+    assert "pointbert" in printed and "loaded" in printed and "missing" in printed
+    assert "head.0.weight" in printed and "unexpected" in printed and "mask_token" in printed
+    assert "transformer_k.* (" in printed      # the momentum copy summarised, not listed
+    frozen, meta = load_checkpoint(tmp_path / "frozen")
+    torch.testing.assert_close(frozen.encoder.blocks.blocks[1].attn.qkv.weight,
+                               ckpt["base_model"]["module.transformer_q.blocks.blocks.1."
+                                                  "attn.qkv.weight"])
+    assert meta["normalizer"] == "official" and meta["pointbert"]["loaded"] > 0
+    np.testing.assert_allclose(frozen.normalizer.low, OFFICIAL_LOW)
+    assert frozen.cfg.first_previous == "home"
+    # lr > 0: real training moves the pretrained weights, the losses stay finite.
+    train_main(base + ["--out", str(tmp_path / "trained"), "--set", "train.lr=1e-3"])
+    trained, meta = load_checkpoint(tmp_path / "trained")
+    assert math.isfinite(meta["loss"]) and math.isfinite(meta["val_loss"])
+    assert not torch.equal(trained.encoder.blocks.blocks[1].attn.qkv.weight,
+                           frozen.encoder.blocks.blocks[1].attn.qkv.weight)
+    # Data outside the official ranges stops before training, naming the dimension.
+    low = tmp_path / "low"
+    for k, demo in enumerate(toy_demos(n=2, z=0.118)):
+        write_demo(low, "X", "Train", k, demo.states, demo.actions, goal=demo.goal)
+    with pytest.raises(ValueError, match=r"action dimension 2 \(z\)"):
+        train_main(["--config", str(config), "--data", str(low), "--out", str(tmp_path / "x"),
+                    "--normalizer", "official", "--device", "cpu"])
+    with pytest.raises(ValueError, match="no key matched the encoder"):
+        torch.save({"base_model": {"module.other.weight": torch.zeros(2)}}, tmp_path / "bad.pth")
+        train_main(base[:-4] + ["--pointbert", str(tmp_path / "bad.pth"),
+                                "--out", str(tmp_path / "y")])
+
+
+@pytest.mark.ros
+def test_policy_server_serves_one_checkpoint_with_two_samplers(launch, ros_client, tmp_path):
+    from ros_harness import REPO, node_command
+    from sculpt_msgs.srv import PredictGrasps
+    from sculpt_msgs_py.point_cloud2 import arrays_to_cloud
+
+    torch.manual_seed(0)
+    inside_workspace = MinMaxNormalizer([0.52, -0.08, 0.117, -1.57, 0.004, -1],
+                                        [0.68, 0.08, 0.2, 1.57, 0.08, 1])
+    path = save_checkpoint(tmp_path / "tiny", SculptDiffPolicy(PolicyConfig.from_dict(TINY),
+                                                               inside_workspace))
+    server = launch(node_command(
+        "policy_server", params=REPO / "config" / "policy_server.yaml",
+        ros_args=["-p", f"policies:=['fast={path}?sampler=ddim&steps=2', "
+                        f"'paper={path}?sampler=ddpm']", "-p", "default_policy:=fast"]))
+    client = ros_client.service(PredictGrasps, "/sculpt/predict_grasps", timeout=120)
+    cloud = np.random.default_rng(0).normal(0, 0.02, (1024, 3)) + [0.6, 0.0, 0.12]
+    for name in ("fast", "paper"):
+        req = PredictGrasps.Request(policy=name, seed=3)
+        req.state = arrays_to_cloud(cloud, "panda_link0", 1)
+        req.goal = arrays_to_cloud(cloud, "panda_link0", 1)
+        resp = ros_client.call(client, req)
+        assert resp.success, resp.message
+    assert "'fast': 'ddim-2', 'paper': 'ddpm-20'" in server.output()
+    bad = launch(node_command(
+        "policy_server", params=REPO / "config" / "policy_server.yaml",
+        ros_args=["-p", f"policies:=['tiny={path}?sampler=euler']",
+                  "-p", "default_policy:=tiny", "-p", "service:=/other"]), name="bad")
+    assert bad.proc.wait(120) != 0
+    assert "sampler must be one of" in bad.output()
