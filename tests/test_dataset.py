@@ -1,5 +1,6 @@
 """Dataset files in the authors' layout (both directions) and the sculpt-dataset CLI."""
 import math
+import shutil
 import time
 from pathlib import Path
 
@@ -217,6 +218,24 @@ def test_recorded_episodes_become_trajectories_with_the_executed_grasps(tmp_path
     # A flat dataset cannot take a split one's appends (and the other way round).
     assert dataset_main(["from-bags", str(second), "--out", str(out), "--shape", "x",
                          "--split", "Test"]) == 1
+
+
+def test_from_bags_skips_originals_and_names_bad_episodes_without_a_half_written_batch(
+        tmp_path, capsys):
+    good, _ = record_episode(tmp_path / "rec", [[0.6, 0.0, 0.12, 0.3, 0.03]])
+    original = good.with_name(good.name + ".unfinished")      # what a repair leaves beside it
+    shutil.copytree(good, original)
+    broken = tmp_path / "rec" / "x_broken"
+    broken.mkdir()
+    (broken / "x_broken.mcap").write_bytes(b"not an mcap file")
+    out = tmp_path / "data"
+    assert dataset_main(["from-bags", str(good), str(original), str(broken), "--out", str(out),
+                         "--shape", "x"]) == 0
+    assert len(read_demos(out)) == 1                          # the original not converted twice
+    assert f"skipping {broken}" in capsys.readouterr().out
+    assert dataset_main(["from-bags", str(broken), "--out", str(tmp_path / "none"),
+                         "--shape", "x"]) == 1              # nothing usable: an error
+    assert not (tmp_path / "none").exists()
 
 
 def test_cli_validate_info_render_split_and_from_official(tmp_path, capsys):

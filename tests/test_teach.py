@@ -96,8 +96,8 @@ def test_grasp_is_the_tightest_squeeze_taken_on_release_and_recorded_when_clear(
     g = recorded[0]
     np.testing.assert_allclose(g.grasp, [0.622, 0.01, 0.12, 0.3, 0.030])
     assert g.trigger == "threshold" and g.index == 1
-    # The cloud after is from camera clouds taken after the release (the 0.08 sample).
-    assert cell.not_before == [500, stamps[7]]
+    # The cloud after is from camera clouds taken once the hand was clear (the last sample).
+    assert cell.not_before == [500, stamps[-1]]
     assert g.recorded_ns > g.released_ns and s.phase == "guiding"
     s.end(None, cell.clock())
     assert is_finished(path)
@@ -129,10 +129,9 @@ def test_threshold_is_the_trigger_and_mark_takes_wider_squeezes(tmp_path):
     with pytest.raises(TeachError, match="still being recorded"):
         s.mark(3)
     assert feed(s, cell, wide[-2:-1]) == []         # not clear yet
-    first_open = cell.last_sample
     (g,) = feed(s, cell, wide[-1:])
-    # The clouds after are taken after the first open sample the session saw after the mark.
-    assert g.trigger == "mark" and cell.not_before[-1] == first_open
+    # The clouds after are taken after the first sample with the hand clear of the clay.
+    assert g.trigger == "mark" and cell.not_before[-1] == cell.last_sample
     # A mark during a squeeze, with the fingers still closed, waits for them to open.
     closing = squeeze((0.61, 0.0, 0.13), [0.07, 0.065])
     feed(s, cell, closing[:4])

@@ -327,3 +327,15 @@ def test_policy_server_serves_one_checkpoint_with_two_samplers(launch, ros_clien
                   "-p", "default_policy:=tiny", "-p", "service:=/other"]), name="bad")
     assert bad.proc.wait(120) != 0
     assert "sampler must be one of" in bad.output()
+
+
+def test_resume_keeps_the_conditioning_a_run_was_trained_with(tmp_path):
+    from sculpt_policy.train import resumed_config
+    pcfg = PolicyConfig.from_dict(TINY)                       # the default now: home
+    older = {k: v for k, v in pcfg.to_dict().items() if k != "first_previous"}
+    (tmp_path / "config.json").write_text(json.dumps({"policy": older}))
+    assert pcfg.first_previous == "home"
+    assert resumed_config(pcfg, TINY, tmp_path).first_previous == "zeros"    # as it trained
+    with pytest.raises(ValueError, match="trained with policy.first_previous=zeros"):
+        resumed_config(pcfg, {**TINY, "first_previous": "home"}, tmp_path)
+    assert resumed_config(pcfg, TINY, tmp_path / "new") is pcfg              # nothing saved

@@ -19,6 +19,8 @@ from __future__ import annotations
 import argparse
 import copy
 import csv
+import dataclasses
+import json
 import math
 import os
 import time
@@ -37,7 +39,7 @@ from .demo_files import SHAPE_DIRS, read_demos
 from .models import build_policy
 from .normalizer import MinMaxNormalizer, check_within, fraction_outside, official_normalizer
 from .pointbert import load_pointbert_checkpoint
-from .policy_config import PolicyConfig
+from .policy_config import CHECKPOINT_DEFAULTS, PolicyConfig
 from .training_samples import DemoDataset, all_action_rows
 
 
@@ -90,6 +92,23 @@ def pick_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+def resumed_config(pcfg: PolicyConfig, asked: dict, out_dir: Path) -> PolicyConfig:
+    """A resumed run goes on conditioning as it was trained: a run saved before
+    first_previous existed (zeros) is not switched to the home pose; asking for another
+    value than the saved one is an error."""
+    saved_doc = out_dir / "config.json"
+    if not saved_doc.is_file():
+        return pcfg
+    saved = PolicyConfig.from_dict(json.loads(saved_doc.read_text())["policy"],
+                                   missing=CHECKPOINT_DEFAULTS)
+    if saved.first_previous == pcfg.first_previous:
+        return pcfg
+    if "first_previous" in asked:
+        raise ValueError(f"--resume: {out_dir} was trained with policy.first_previous="
+                         f"{saved.first_previous}, the config asks for {pcfg.first_previous}")
+    return dataclasses.replace(pcfg, first_previous=saved.first_previous)
+
+
 def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=True,
           demos=None) -> dict:
     """Train; returns a summary dict (final losses, seconds, samples/s)."""
@@ -117,6 +136,7 @@ def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=Tr
     normalizer_kind = tcfg.get("normalizer", "fitted")
     if state is not None:
         normalizer = MinMaxNormalizer.from_dict(state["normalizer"])
+        pcfg = resumed_config(pcfg, cfg["policy"], out_dir)
     else:
         normalizer = make_normalizer(normalizer_kind, train_demos, centre, also_check=val_demos,
                                      log=print if rank == 0 else None)

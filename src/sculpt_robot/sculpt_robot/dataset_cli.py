@@ -95,6 +95,8 @@ def expand_episodes(paths) -> list[Path]:
     (sorted; the .unfinished originals that a repair kept are skipped)."""
     episodes = []
     for p in map(Path, paths):
+        if p.name.endswith(".unfinished"):      # a repaired episode's original (a shell glob
+            continue                            # such as x_* names both)
         if any(p.glob("*.mcap")):
             episodes.append(p)
             continue
@@ -121,9 +123,18 @@ def from_bags(bags, dst: Path, shape: str, split: str | None = None, log=print) 
     if existing and (existing[0].split is None) != (split is None):
         raise DatasetError(f"{dst / shape} is in the {layout_of(existing)} layout; "
                            + ("pass --split Train|Test" if split is None else "omit --split"))
-    k, written = next_index(dst, shape), []
+    # Every episode converted before anything is written: a bad one (a crashed teach session
+    # has no goal, a truncated bag) is named and skipped, never leaves a half-written batch.
+    demos = []
     for bag in tqdm(expand_episodes(bags), desc="episodes", unit="episode"):
-        demo = episode_demo(bag, shape, split or "Train", log)
+        try:
+            demos.append(episode_demo(bag, shape, split or "Train", log))
+        except Exception as exc:         # rosbags, mcap and our own errors alike
+            log(f"skipping {bag}: {type(exc).__name__}: {exc}")
+    if not demos:
+        raise DatasetError("no episode could be converted")
+    k, written = next_index(dst, shape), []
+    for demo in demos:
         written.append(write_demo(dst, shape, split, k, demo.states, demo.actions, demo.goal))
         k += 1
     return written
@@ -277,7 +288,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         return _run(args)
-    except (DatasetError, FileNotFoundError, ValueError) as exc:
+    except (DatasetError, OSError, ValueError) as exc:
         print(f"sculpt-dataset {args.command}: {exc}", file=sys.stderr)
         return 1
 

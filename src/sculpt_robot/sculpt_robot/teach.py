@@ -106,6 +106,7 @@ class _Pending:
     grasp: np.ndarray
     trigger: str
     released_ns: int | None = None
+    clear_ns: int | None = None        # the first sample with the hand clear of the clay
 
 
 @dataclass
@@ -159,6 +160,8 @@ class TeachSession:
             self.pending.released_ns = sample.stamp_ns
         if sample.pose[2] < self.settings.clear_z:
             return None                  # the hand is still over the clay
+        if self.pending.clear_ns is None:
+            self.pending.clear_ns = sample.stamp_ns
         return self._record()
 
     def mark(self, now_ns: int) -> np.ndarray:
@@ -175,10 +178,11 @@ class TeachSession:
 
     def _record(self) -> RecordedGrasp:
         pending = self.pending
-        # Stamped after the release: the clay as the squeeze left it, never the old clay.
-        cameras, fused = self.capture(pending.released_ns)
+        # Camera clouds stamped once the hand was clear: the clay as the squeeze left it,
+        # neither the old clay nor the fingers still in it.
+        cameras, fused = self.capture(pending.clear_ns)
         index = len(self.grasps) + 1
-        captured_ns = max(self.clock(), pending.released_ns + 1)
+        captured_ns = max(self.clock(), pending.clear_ns + 1)
         self.recorder.grasp(vector_to_grasp(pending.grasp), pending.released_ns)
         self.recorder.state(cameras, fused, captured_ns)
         self.grasps.append(pending.grasp)

@@ -133,9 +133,12 @@ class TeachNode(Node):
         with self.lock:
             try:
                 recorded = self.session.observe(sample)
-            except TeachError as exc:      # the capture after failed: retried next sample
-                self.last_error = str(exc)
-                self.get_logger().error(f"{exc}; retrying", throttle_duration_sec=5.0)
+            except Exception as exc:       # the capture after failed (a TeachError, or the
+                # service timed out): retried on the next sample; the node keeps recording
+                self.last_error = f"{type(exc).__name__}: {exc}" \
+                    if not isinstance(exc, TeachError) else str(exc)
+                self.get_logger().error(f"{self.last_error}; retrying",
+                                        throttle_duration_sec=5.0)
                 return
         if recorded is not None:
             self.last_error = ""
