@@ -22,6 +22,23 @@ def clean_dds_shared_memory():
         subprocess.run([str(fastdds), "shm", "clean"], capture_output=True, timeout=60)
 
 
+@pytest.fixture(autouse=True)
+def ordinary_scheduling():
+    """libfranka (in-process franky-sim tests) makes the calling thread SCHED_FIFO 99 when it
+    can (root), even with realtime_config ignore; every node process a later test starts from
+    that thread inherits it, and a busy real-time node starves the 2 cores (seen: load 29,
+    timeouts). Each test starts with the ordinary policy, and ends with it."""
+    def reset():
+        try:
+            if os.sched_getscheduler(0) != os.SCHED_OTHER:
+                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        except OSError:
+            pass
+    reset()
+    yield
+    reset()
+
+
 @pytest.fixture
 def ros_domain(tmp_path):
     """(domain_id, env) for this test's processes; ROS logs go under tmp_path."""
