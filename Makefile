@@ -25,6 +25,7 @@ bench: setup
 	$(VENV)/bin/sculpt-bench-fusion
 	$(VENV)/bin/sculpt-bench-ingest
 	$(VENV)/bin/sculpt-bench-policy
+	$(VENV)/bin/sculpt-bench-clay
 
 # Build the workspace with colcon into build/ install/ log/ (the layout `ros2 run` and
 # `ros2 launch` use: config/, models/ and launch/ go to share/ of sculpt_msgs_py,

@@ -4,7 +4,7 @@ fake_hardware:
     mode: sim                   # sim (simulated clay and arm) | follow (clay only, squeezes from squeeze_topic) | replay (a rosbag2 episode)
     squeeze_topic: /sculpt/squeezed   # follow mode: squeezes another driver executed
     cell_config: cell.yaml
-    backend: voxel              # clay simulator: voxel | mpm (needs taichi)
+    backend: mpm                # clay simulator: mpm (faithful) | voxel (smoke tests only)
     seed: 0                     # block variation; set live, the next /sim/reset uses exactly it
     reset_jitter: 0.0           # m: random variation of the block size on /sim/reset
     camera_rate: 2.0            # Hz per camera

@@ -6,7 +6,7 @@ from sensor_msgs.msg import PointCloud2
 from sculpt_msgs.action import Sculpt
 from sculpt_msgs.srv import HardwareCommand
 
-from ros_harness import REPO, node_command
+from ros_harness import REPO, SMOKE_CLAY, node_command
 from sculpt_msgs_py.point_cloud2 import cloud_to_arrays
 
 CONFIG = REPO / "config"
@@ -15,8 +15,10 @@ NODES = ("fake_hardware", "cloud_fusion", "policy_server", "gripper_driver", "sc
 
 
 def launch_node(launch, name: str, args=()):
-    return launch(node_command(name, params=CONFIG / f"{name}.yaml", ros_args=list(args)),
-                  name=name)
+    """One cell node from its config/ YAML; fake_hardware with the smoke-test clay unless
+    ``args`` name another backend."""
+    args = (SMOKE_CLAY if name == "fake_hardware" else []) + list(args)
+    return launch(node_command(name, params=CONFIG / f"{name}.yaml", ros_args=args), name=name)
 
 
 def launch_graph(launch, fake_args=(), **node_args) -> dict:

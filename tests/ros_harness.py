@@ -22,6 +22,9 @@ from sculpt_msgs_py.runtime import (BackgroundNode, make_action_client, wait_fut
 
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
+# fake_hardware's clay for graph and plumbing tests: the voxel smoke-test backend (~50x faster
+# than the faithful MPM clay, whose own tests are test_mpm.py and the data-loop test).
+SMOKE_CLAY = ["-p", "backend:=voxel"]
 _domain_counter = itertools.count()
 
 

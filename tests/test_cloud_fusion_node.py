@@ -13,7 +13,7 @@ from sensor_msgs.msg import PointCloud2
 from diagnostic_msgs.msg import DiagnosticArray
 from sculpt_msgs.srv import CaptureCloud
 
-from ros_harness import REPO, next_domain_id, node_command, ros_environment
+from ros_harness import REPO, SMOKE_CLAY, next_domain_id, node_command, ros_environment
 from sculpt_msgs_py.cell_config import load_cell
 from sculpt_msgs_py.diagnostics import ERROR, OK, WARN
 from sculpt_msgs_py.diagnostics_ros import from_diagnostic_array
@@ -167,8 +167,8 @@ def test_aligned_depth_clouds_fuse_only_where_the_cell_expects_the_colour_frame(
     colour_cell = tmp_path / "cell_colour.yaml"
     colour_cell.write_text(cell_text.replace("_depth_optical_frame", "_color_optical_frame"))
     launch(node_command("fake_hardware", params=REPO / "config" / "fake_hardware.yaml",
-                        ros_args=["-p", "align_depth:=true", "-p", "invalid_depth:=nan",
-                                  "-p", "camera_rate:=2.0"]))
+                        ros_args=[*SMOKE_CLAY, "-p", "align_depth:=true",
+                                  "-p", "invalid_depth:=nan", "-p", "camera_rate:=2.0"]))
     refusing = launch(fusion_node())
     client = ros_client.service(CaptureCloud, "/sculpt/capture")
     ros_client.wait_for(lambda: "frame_id 'cam1_color_optical_frame', expected "

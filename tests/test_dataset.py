@@ -268,8 +268,10 @@ def test_generated_demos_read_in_the_authors_convention_give_the_expert_grasps(t
     from sculpt_sim.demo_generator import generate
     from sculpt_sim.expert import demonstration
     from sculpt_sim.simulated_cell import SimulatedCell
-    generate(tmp_path, per_shape=1, shapes=["x"], observation="truth", seed=0)
-    rng, sim = np.random.default_rng(0), SimulatedCell(seed=0)     # what generate() drew
+    # The file convention, not the clay, is under test: the smoke-test clay keeps it quick.
+    generate(tmp_path, per_shape=1, shapes=["x"], observation="truth", seed=0, clay="voxel")
+    rng = np.random.default_rng(0)                                  # what generate() drew
+    sim = SimulatedCell(seed=0, backend="voxel")
     sim.reset(int(rng.integers(1 << 31)), jitter=0.002)
     expert = demonstration("x", sim.cell.stage.centre, sim.cell.stage.top_z, rng)
     traj = tmp_path / "X" / "Train" / "Trajectory0"

@@ -16,7 +16,8 @@ from sculpt_msgs.srv import PredictGrasps
 from std_srvs.srv import Trigger
 
 from cell_graph import CONFIG, HEURISTIC
-from ros_harness import NodeProcess, RosClient, next_domain_id, node_command, ros_environment
+from ros_harness import (SMOKE_CLAY, NodeProcess, RosClient, next_domain_id, node_command,
+                         ros_environment)
 from sculpt_msgs_py.diagnostics import (ERROR, OK, STALE, WARN, LatencyWindow, RateMeter,
                                         Status, level_above, level_below, worst)
 from sculpt_msgs_py.diagnostics_ros import (attach_diagnostics, format_value,
@@ -162,7 +163,9 @@ class Cell:
 
     def start(self, name, args=()):
         self.procs[name] = NodeProcess(
-            node_command(name, params=CONFIG / f"{name}.yaml", ros_args=list(args)), self.env,
+            node_command(name, params=CONFIG / f"{name}.yaml",
+                         ros_args=(SMOKE_CLAY if name == "fake_hardware" else []) + list(args)),
+            self.env,
             self.tmp_path / f"{name}.log")
         return self.procs[name]
 

@@ -8,7 +8,10 @@ import torch
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial.distance import cdist
 
+from sculpt_eval.evaluate import (confusion, markdown_tables, overshoot, start_block,
+                                  starts_mismatch, summarise)
 from sculpt_eval.evaluate import main as evaluate_main
+from sculpt_msgs_py.cell_config import load_cell
 from sculpt_msgs_py.goals import load_goal
 from sculpt_policy.checkpoint import save_checkpoint
 from sculpt_policy.checkpoint_predictor import CheckpointPredictor
@@ -104,17 +107,51 @@ def test_small_evaluation_run_writes_tables_and_figures(tiny_setup, tmp_path):
     out = tmp_path / "eval"
     args = ["--data", str(root / "data"), "--out", str(out), "--shapes", "x", "--runs", "1",
             "--max-grasps", "2", "--observation", "truth", "--tsne", str(ckpt),
-            "--policy", f"tiny={ckpt}", "--policy", "heuristic=heuristic:radial"]
-    evaluate_main(args)
+            "--policy", f"tiny={ckpt}", "--policy", "heuristic=heuristic:radial",
+            "--starts", "varied"]
+    evaluate_main(args)                 # on the default clay: MPM
     table = (out / "tables.md").read_text()
     assert "| tiny |" in table and "| heuristic |" in table and "Noise floor" in table
-    assert "| demo (expert) |" in table
+    assert "| demo (expert) |" in table and "of its best |" in table
     results = json.loads((out / "results.json").read_text())
-    assert len(results["x"]["tiny"]) == 1 and results["x"]["tiny"][0]["n_grasps"] <= 2
+    run = results["x"]["tiny"][0]
+    assert len(results["x"]["tiny"]) == 1 and run["n_grasps"] <= 2
+    assert len(run["chamfer_per_grasp"]) == run["n_grasps"] and run["start_chamfer"] > 0
+    assert run["start"] == start_block(1000, "varied", load_cell())
     assert (out / "final_shapes.png").stat().st_size > 1000
+    assert (out / "cd_curves.png").stat().st_size > 1000
     assert (out / "tsne.png").stat().st_size > 1000
     evaluate_main(args)                # resumes: nothing re-run, same results
     assert json.loads((out / "results.json").read_text()) == results
+    with pytest.raises(SystemExit):    # other start blocks would mix into these results
+        evaluate_main([a for a in args if a not in ("--starts", "varied")])
+
+
+def test_overshoot_confusion_and_varied_starts():
+    cell = load_cell()
+    record = {"start_chamfer": 0.02, "chamfer_per_grasp": [0.012, 0.009, 0.0101],
+              "chamfer": 0.0101, "emd": 0.01, "hausdorff": 0.03, "n_grasps": 3,
+              "inference_time": 0.1}
+    assert overshoot(record) == pytest.approx(0.0011)
+    at_best = dict(record, chamfer_per_grasp=[0.012, 0.009, 0.0092])
+    s = summarise([record, at_best])["overshoot"]
+    assert s["stops_at_best"] == 0.5 and s["max"] == pytest.approx(0.0011)
+    goals = {g: load_goal(g) for g in ("x", "line")}
+    results = {"x": {"p": [{"final_state": goals["x"].tolist()},
+                           {"final_state": goals["line"].tolist()}]},
+               "line": {"p": [{"final_state": (goals["line"] + 0.0005).tolist()}] * 2}}
+    matrix = confusion(results, goals, runs=2)
+    assert matrix == {"p": {"x": {"x": 1, "line": 1}, "line": {"x": 0, "line": 2}}}
+    table = markdown_tables({}, {}, matrix)
+    assert "(3/4 on the goal it was given)" in table and "| x | 1 | 1 |" in table
+    a, b = start_block(5, "varied", cell), start_block(6, "varied", cell)
+    assert a == start_block(5, "varied", cell) and a != b
+    assert np.all(np.abs(np.array(a["size"]) - cell.clay.size) <= 0.01)
+    assert start_block(5, "default", cell) == {"size": None, "yaw": 0.0}
+    saved = {"x": {"p": [{"start": a}]}, "line": {"p": [{}]}}      # {}: an older record
+    assert starts_mismatch(saved, "default") == "varied"
+    assert starts_mismatch({"x": {"p": [{}]}}, "varied") == "default"
+    assert starts_mismatch({"x": {"p": [{"start": a}]}}, "varied") == ""
 
 
 @pytest.mark.ros
@@ -135,7 +172,9 @@ def test_evaluation_through_the_ros_graph_with_per_shape_specs(tiny_setup, tmp_p
         [run] = results["x"][name]
         assert run["via"] == "ros" and run["n_grasps"] <= 2 and run["seed"] == 1000
         assert 0 < run["chamfer"] < 0.05 and len(run["final_state"]) == 2048
-        assert len(run["grasps"]) == run["n_grasps"]
+        assert len(run["grasps"]) == run["n_grasps"] == len(run["chamfer_per_grasp"])
+        curve = [run["start_chamfer"], *run["chamfer_per_grasp"]]   # a policy may stop at once
+        assert curve[-1] == pytest.approx(run["chamfer"], rel=1e-3)
     assert results["x"]["heuristic"][0]["n_grasps"] == 2      # the heuristic never stops early
     assert results["x"]["heuristic"][0]["inference_time"] > 0
     assert "| tiny (S) |" in (out / "tables.md").read_text()

@@ -18,7 +18,7 @@ from sculpt_msgs.msg import Grasp
 from sculpt_msgs.srv import CaptureCloud, PredictGrasps
 
 from cell_graph import CONFIG, HEURISTIC, launch_graph, sculpt
-from ros_harness import node_command
+from ros_harness import SMOKE_CLAY, node_command
 from sculpt_msgs_py.grasp import grasp_to_vector, vector_to_grasp
 from sculpt_msgs_py.point_cloud2 import (arrays_to_cloud, checked_xyz, cloud_to_arrays,
                                          ns_to_stamp)
@@ -196,7 +196,8 @@ def test_policy_server_fuzzed_requests_clear_errors_then_serves(launch, ros_clie
 # --- gripper_driver ---------------------------------------------------------------------
 def test_gripper_driver_fuzzed_goals_refused_with_the_limit_then_executes(launch, ros_client):
     launch(node_command("fake_hardware", params=CONFIG / "fake_hardware.yaml",
-                        ros_args=["-p", "time_scale:=0.0", "-p", "camera_rate:=0.5"]))
+                        ros_args=[*SMOKE_CLAY, "-p", "time_scale:=0.0",
+                                  "-p", "camera_rate:=0.5"]))
     launch(node_command("gripper_driver", params=CONFIG / "gripper_driver.yaml"))
     client = ros_client.action(ExecuteGrasp, "/sculpt/execute_grasp", timeout=60)
     cell = load_cell("cell.yaml")

@@ -1,16 +1,26 @@
-"""MPM clay backend (taichi): a small smoke test of one squeeze."""
+"""The MPM clay (taichi): the faithful clay's schedule, its observation, its reference."""
 import numpy as np
 import pytest
 
 pytest.importorskip("taichi")
 
 from sculpt_msgs_py.cell_config import load_cell  # noqa: E402
+from sculpt_policy.metrics import chamfer  # noqa: E402
+from sculpt_sim.bench_clay import REFERENCE, load_reference, observe  # noqa: E402
 from sculpt_sim.clay import make_clay  # noqa: E402
+from sculpt_sim.expert import demonstration  # noqa: E402
+from sculpt_sim.simulated_cell import SimulatedCell  # noqa: E402
+
+COARSE = dict(n_grid=24, spacing=0.005)         # ~2.5k particles: quick
 
 
-def test_mpm_squeeze_keeps_volume_and_narrows_the_clay():
-    cell = load_cell()
-    clay = make_clay("mpm", cell, n_grid=24, spacing=0.005)      # ~2.5k particles: quick
+@pytest.fixture(scope="module")
+def cell():
+    return load_cell()
+
+
+def test_mpm_squeeze_keeps_volume_and_narrows_the_clay(cell):
+    clay = make_clay("mpm", cell, **COARSE)
     before = clay.positions()
     g = [*cell.stage.centre, cell.stage.top_z + 0.02, 0.0, 0.03]   # close along x
 
@@ -26,4 +36,64 @@ def test_mpm_squeeze_keeps_volume_and_narrows_the_clay():
     w0, w1 = extent_in_pad(before), extent_in_pad(after)
     # Coarse smoke-test grid (dx 6.7 mm): narrowed by a fifth of the way to the width at least.
     assert w1 < w0 - 0.2 * (w0 - g[4]), (w0, w1)
+    # Clay flows out along the finger plane (y), as clay does, not only up.
+    assert np.ptp(after[:, 1]) > np.ptp(before[:, 1]) + 0.005
     assert len(clay.surface_cloud(512)) == 512
+
+
+def test_contact_only_schedule_gives_the_reference_schedules_shape(cell):
+    """Skipping the free-space phases, a short settle and quench change nothing measurable."""
+    g = [cell.stage.centre[0] + 0.01, cell.stage.centre[1], cell.stage.top_z + 0.02, 0.5, 0.035]
+    fast = make_clay("mpm", cell, **COARSE)
+    slow = make_clay("mpm", cell, profile="reference", **COARSE)
+    a, b = fast.grasp(g), slow.grasp(g)
+    assert a["phases"]["approach"] == 0 and b["phases"]["approach"] > 0
+    assert a["substeps"] < 0.3 * b["substeps"], (a, b)
+    pa, pb = fast.positions(), slow.positions()
+    # Same particles, same start: their positions agree to a fraction of the spacing.
+    assert np.median(np.linalg.norm(pa - pb, axis=1)) < 0.3 * COARSE["spacing"]
+    assert chamfer(observe(pa, 0.005, cell), observe(pb, 0.005, cell, seed=1)) < 0.005
+
+
+def test_fast_clay_matches_the_stored_reference_after_the_first_x_grasp(cell):
+    """The shipped profile against the first MPM's result (full size: ~1.5 s)."""
+    states, spacing = load_reference(REFERENCE, cell)
+    clay = make_clay("mpm", cell)
+    clay.grasp(demonstration("x", cell.stage.centre, cell.stage.top_z, None)[0])
+    ours = observe(clay.positions(), clay.cfg.spacing, cell)
+    theirs = observe(states[1], spacing, cell)
+    floor = chamfer(theirs, observe(states[1], spacing, cell, seed=1))
+    assert chamfer(ours, theirs) < 1.5 * floor, (chamfer(ours, theirs), floor)
+
+
+def test_truth_observation_is_the_surface_the_cameras_see(cell):
+    sim = SimulatedCell(cell, backend="mpm", seed=3)
+    size = np.asarray(cell.clay.size)
+    truth = sim.observe("truth")
+    lo, hi = truth.min(axis=0), truth.max(axis=0)
+    np.testing.assert_allclose(hi[:2] - lo[:2], size[:2], atol=0.0015)   # the block's faces
+    assert hi[2] - cell.stage.top_z == pytest.approx(size[2], abs=0.0015)
+    sim.grasp([*cell.stage.centre, cell.stage.top_z + 0.02, 0.7, 0.035])
+    for _ in range(2):
+        cams = [sim.observe("cameras") for _ in range(2)]
+        floor = chamfer(*cams)                    # two looks at one surface
+        truth = sim.observe("truth")
+        assert chamfer(truth, cams[0]) < 1.5 * floor, (chamfer(truth, cams[0]), floor)
+        assert chamfer(truth, cams[0]) < 0.005
+        sim.grasp([*cell.stage.centre, cell.stage.top_z + 0.025, -0.6, 0.03])
+
+
+def test_reset_varies_and_turns_the_block(cell):
+    clay = make_clay("mpm", cell, **COARSE)
+    clay.reset(1, size=[0.07, 0.05, 0.04], yaw=np.pi / 2)
+    p = clay.positions()
+    assert np.ptp(p[:, 0]) < 0.055 and np.ptp(p[:, 1]) > 0.06      # turned a quarter
+    assert clay.volume == pytest.approx(0.07 * 0.05 * 0.04, rel=0.01)
+    clay.reset(2, jitter=0.004)
+    assert not np.allclose(clay.block_size, cell.clay.size)
+    with pytest.raises(ValueError, match="particles"):
+        clay.reset(0, size=[0.2, 0.2, 0.1])
+    with pytest.raises(ValueError, match="unknown mpm option"):
+        make_clay("mpm", cell, hold=3)
+    with pytest.raises(ValueError, match="finger_speed must be > 0"):
+        make_clay("mpm", cell, finger_speed=0)

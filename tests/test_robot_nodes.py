@@ -8,7 +8,7 @@ from sculpt_msgs.srv import HardwareCommand
 from std_srvs.srv import Trigger
 
 from cell_graph import hardware_state
-from ros_harness import REPO, node_command
+from ros_harness import REPO, SMOKE_CLAY, node_command
 from sculpt_msgs_py.grasp import vector_to_grasp
 
 pytestmark = pytest.mark.ros
@@ -18,7 +18,8 @@ GRASP = [0.6, 0.0, 0.13, 0.3, 0.03]
 
 def start_cell(launch, time_scale, ros_client):
     launch(node_command("fake_hardware", params=CONFIG / "fake_hardware.yaml",
-                        ros_args=["-p", f"time_scale:={time_scale}", "-p", "camera_rate:=0.5"]))
+                        ros_args=[*SMOKE_CLAY, "-p", f"time_scale:={time_scale}",
+                                  "-p", "camera_rate:=0.5"]))
     driver = launch(node_command("gripper_driver", params=CONFIG / "gripper_driver.yaml"))
     ros_client.service(HardwareCommand, "/sim/hardware", timeout=60)
     return driver

@@ -1,4 +1,5 @@
-"""Simulated cell library: voxel clay, virtual cameras + perception, expert, motion plans."""
+"""Simulated cell library: voxel (smoke-test) clay, virtual cameras + perception on the MPM
+clay, the expert on it, motion plans."""
 import math
 
 import numpy as np
@@ -86,6 +87,18 @@ def test_expert_reaches_its_goals(cell):
             sim.grasp(g)
         end = chamfer(sim.observe(mode="truth"), goal)
         assert end < 0.009 and end < 0.6 * start, (shape, start, end)
+
+
+def test_goals_are_the_medoids_of_the_experts_results(tmp_path):
+    from sculpt_sim.demo_generator import make_goals, medoid
+    clouds = [np.zeros((4, 3)), np.full((4, 3), 0.01), np.full((4, 3), 0.012)]
+    best, d = medoid(clouds)
+    assert best == 1 and d[0, 2] == pytest.approx(chamfer(clouds[0], clouds[2]))
+    report = make_goals(seed=0, clay="voxel", candidates=2, out=tmp_path)   # quick clay
+    for shape in SHAPES:
+        goal = np.load(tmp_path / f"{shape}.npy")
+        assert goal.shape == (2048, 3) and report[shape]["candidates"] == 2
+        assert report[shape]["cd_to_medoid"][0] > 0
 
 
 def test_demonstrations_vary_but_stay_valid(cell):

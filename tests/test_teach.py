@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from ros_harness import REPO, VENV_BIN, node_command
+from ros_harness import REPO, SMOKE_CLAY, VENV_BIN, node_command
 from sculpt_msgs_py.grasp import grasp_to_vector
 from sculpt_msgs_py.point_cloud2 import arrays_to_cloud, cloud_to_arrays
 from sculpt_robot.bag import episode_states, is_finished
@@ -204,7 +204,7 @@ def yaw_difference(a, b):
 def test_two_demonstrations_taught_in_the_simulated_cell(launch, ros_domain, tmp_path):
     _, env = ros_domain
     record_dir = tmp_path / "demos"
-    launch(node_command("fake_hardware", params=CONFIG / "fake_hardware.yaml"))
+    launch(node_command("fake_hardware", params=CONFIG / "fake_hardware.yaml", ros_args=SMOKE_CLAY))
     launch(node_command("cloud_fusion", params=CONFIG / "cloud_fusion.yaml"))
     teach = launch(node_command("teach", params=CONFIG / "teach.yaml", ros_args=[
         "-p", f"record_dir:={record_dir}", "-p", "shape:=x"]))

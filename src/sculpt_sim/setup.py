@@ -6,6 +6,7 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(exclude=["test"]),
+    package_data={package_name: ["reference/*.npz"]},   # sculpt-bench-clay's reference
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
@@ -20,6 +21,7 @@ setup(
         "console_scripts": [
             "fake_hardware = sculpt_sim.fake_hardware_node:main",
             "franky_sim = sculpt_sim.franky_arm_node:main",
+            "sculpt-bench-clay = sculpt_sim.bench_clay:main",
             "sculpt-gen-demos = sculpt_sim.demo_generator:main",
             "sculpt-render = sculpt_sim.render:main",
             "sculpt-teach-operator = sculpt_sim.teach_operator:main",

@@ -2,6 +2,8 @@
 
     sculpt-demo [--goals x [line cone]] [--max-grasps 10] [--policy compact] [--out out/demo]
 
+The clay is the faithful MPM clay (the sim_cell launch file, config/fake_hardware.yaml).
+
 Prints a line per grasp (grasp, CD to the goal, time), writes <out>/<goal>_strip.png (start,
 each grasp, goal) and <out>/results.json, shuts the cell down, exits 0 when every goal ran.
 Node logs go to <out>/cell.log.
@@ -16,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sculpt_msgs_py.cell_config import load_cell
 from sculpt_msgs_py.conventions import format_grasp
 from sculpt_msgs_py.goals import load_goal
 from sculpt_msgs_py.grasp import grasp_to_vector
@@ -71,7 +74,7 @@ def run_cell_demo(goals, max_grasps: int, policy: str, out: Path, timeout: float
             if frames:
                 render_strip(frames + [goal_cloud], strip,
                              ["start"] + [f"grasp {k}" for k in range(1, len(frames))]
-                             + ["goal"])
+                             + ["goal"], base_z=load_cell().stage.top_z)
             results["goals"][name] = {
                 "success": bool(res.success), "message": res.message,
                 "grasps_executed": int(res.grasps_executed), "chamfer": res.chamfer,

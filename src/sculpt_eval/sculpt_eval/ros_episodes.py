@@ -9,8 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
+from sculpt_msgs_py.goals import load_goal
 from sculpt_msgs_py.grasp import grasp_to_vector
 from sculpt_msgs_py.runtime import wait_future, wait_until_ready
+from sculpt_policy.metrics import chamfer
 
 from .sim_graph import SimGraph
 
@@ -70,7 +72,15 @@ class RosEpisodes:
         while (len(states) < res.grasps_executed + 1 or len(grasps) <
                res.grasps_executed) and time.monotonic() < deadline:
             time.sleep(0.05)
-        return {"seed": seed, "grasps": grasps, "n_grasps": int(res.grasps_executed),
+        goal = load_goal(goal_name)
+        # The episode's states: the start and one after each grasp, the newest last (a state
+        # of the previous episode still in flight may precede them).
+        n = res.grasps_executed
+        episode = list(states)[-(n + 1):] if len(states) >= n + 1 else None
+        return {"seed": seed, "start": {"size": None, "yaw": 0.0}, "grasps": grasps,
+                "start_chamfer": chamfer(episode[0], goal) if episode else None,
+                "chamfer_per_grasp": [chamfer(s, goal) for s in episode[1:]] if episode else [],
+                "n_grasps": int(res.grasps_executed),
                 "stop_reason": res.message if res.success else f"aborted: {res.message}",
                 "failed": not res.success, "via": "ros",
                 "inference_time": float(np.mean(times)) if times else 0.0,

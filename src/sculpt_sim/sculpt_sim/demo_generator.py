@@ -1,7 +1,14 @@
 """Generate scripted demonstrations (and the goals) in the SculptDiff dataset layout.
 
     sculpt-gen-demos OUT_DIR [--per-shape 10] [--shapes x line cone] [--observation cameras]
-    sculpt-gen-demos --make-goals      # rewrite config/goals/{x,line,cone}.npy
+                     [--clay mpm|voxel]
+    sculpt-gen-demos --make-goals [OUT_DIR]   # rewrite config/goals/{x,line,cone}.npy (or
+                                              # write them to OUT_DIR)
+
+The clay is the faithful MPM clay unless ``--clay voxel`` (a smoke-test backend: its shapes
+are not clay's). A goal is the most typical final state of the expert on that clay: the
+medoid (least mean Chamfer distance to the others) of ``--goal-candidates`` randomised
+demonstrations from the default block, seen through the virtual cameras and fusion.
 
 The files mean what the authors' mean (sculpt_policy.demo_files: rz is the hand's rotation,
 the goal is in each trajectory), so their loader reads them too.
@@ -16,10 +23,12 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from sculpt_msgs_py.cell_config import load_cell
 from sculpt_msgs_py.goals import goals_dir, load_goal
 from sculpt_policy.demo_files import SHAPE_DIRS, write_demo
 from sculpt_policy.metrics import all_metrics
 
+from .clay import BACKENDS, DEFAULT_BACKEND
 from .expert import SHAPES, demonstration
 from .simulated_cell import SimulatedCell
 
@@ -35,22 +44,61 @@ def run_demonstration(sim: SimulatedCell, grasps: np.ndarray, observation: str):
     return np.stack(states), times
 
 
-def make_goals(seed: int = 0) -> None:
-    out = goals_dir()
+def medoid(clouds) -> tuple[int, np.ndarray]:
+    """Index of the cloud with the least summed Chamfer distance to the others, and the
+    pairwise distance matrix."""
+    from sculpt_policy.metrics import chamfer
+    n = len(clouds)
+    d = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1, n):
+            d[i, j] = d[j, i] = chamfer(clouds[i], clouds[j])
+    return int(np.argmin(d.sum(axis=1))), d
+
+
+def make_goals(seed: int = 0, clay: str = DEFAULT_BACKEND, candidates: int = 6,
+               out: Path | None = None) -> dict:
+    out = out or goals_dir()
     out.mkdir(parents=True, exist_ok=True)
-    sim = SimulatedCell(seed=seed)
+    sim = SimulatedCell(seed=seed, backend=clay)
+    rng = np.random.default_rng(seed)
+    report = {}
     for shape in SHAPES:
-        sim.reset(seed)
-        for g in demonstration(shape, sim.cell.stage.centre, sim.cell.stage.top_z, None):
-            sim.grasp(g)
-        np.save(out / f"{shape}.npy", sim.observe(mode="cameras").astype(np.float32))
-        print(f"wrote {out / (shape + '.npy')}")
+        finals = []
+        for _ in tqdm(range(candidates), desc=f"{shape} goal candidates", unit="demo"):
+            sim.reset(int(rng.integers(1 << 31)))
+            grasps = demonstration(shape, sim.cell.stage.centre, sim.cell.stage.top_z, rng)
+            for g in grasps:
+                sim.grasp(g)
+            finals.append(sim.observe(mode="cameras").astype(np.float32))
+        best, d = medoid(finals)
+        np.save(out / f"{shape}.npy", finals[best])
+        others = np.delete(d[best], best)
+        report[shape] = {"candidates": candidates, "cd_to_medoid": [float(others.mean()),
+                                                                    float(others.std())]}
+        print(f"wrote {out / (shape + '.npy')}: the medoid of {candidates}, CD of the others "
+              f"to it {others.mean():.4f} +- {others.std():.4f}")
+    return report
+
+
+def render_demo(path: Path, states, grasps, goal, stage_top: float) -> None:
+    """Start, the state after each grasp (the grasp drawn on the panel before it) and the goal."""
+    from .render import render_strip
+    titles = ["start"] + [f"grasp {k + 1}" for k in range(len(grasps))] + ["goal"]
+    render_strip(list(states) + [goal], path, titles,
+                 grasps=list(grasps) + [None, None], base_z=stage_top)
+
+
+def render_goals(path: Path, stage_top: float) -> None:
+    from .render import render_strip
+    render_strip([load_goal(s) for s in SHAPES], path, list(SHAPES), base_z=stage_top)
 
 
 def generate(out: Path, per_shape: int, shapes, observation: str, seed: int,
-             test_fraction: float = 0.2) -> dict:
+             test_fraction: float = 0.2, clay: str = DEFAULT_BACKEND,
+             render: Path | None = None) -> dict:
     rng = np.random.default_rng(seed)
-    sim = SimulatedCell(seed=seed)
+    sim = SimulatedCell(seed=seed, backend=clay)
     report = {}
     n_test = max(1, int(round(per_shape * test_fraction))) if per_shape > 1 else 0
     for shape in shapes:
@@ -63,6 +111,10 @@ def generate(out: Path, per_shape: int, shapes, observation: str, seed: int,
             states, t = run_demonstration(sim, grasps, observation)
             split = "Test" if k >= per_shape - n_test else "Train"
             write_demo(out, name, split, k, states, grasps, goal)
+            if render is not None and k == 0:
+                render.mkdir(parents=True, exist_ok=True)
+                render_demo(render / f"expert_{shape}.png", states, grasps, goal,
+                            sim.cell.stage.top_z)
             finals.append(all_metrics(states[-1], goal))
             times += t
         report[shape] = {m: [float(np.mean([f[m] for f in finals])),
@@ -78,15 +130,25 @@ def main(argv=None) -> None:
     parser.add_argument("--shapes", nargs="*", default=list(SHAPES), choices=SHAPES)
     parser.add_argument("--observation", choices=("cameras", "truth"), default="cameras",
                         help="cameras: virtual D415s + fusion (as the real cell); truth: fast")
+    parser.add_argument("--clay", choices=BACKENDS, default=DEFAULT_BACKEND,
+                        help="mpm: the faithful clay; voxel: smoke tests only")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--make-goals", action="store_true")
+    parser.add_argument("--goal-candidates", type=int, default=6)
+    parser.add_argument("--render", type=Path, metavar="DIR",
+                        help="PNGs with height maps: goals.png (--make-goals), or the first "
+                             "demonstration of each shape, expert_<shape>.png")
     args = parser.parse_args(argv)
     if args.make_goals:
-        make_goals(args.seed)
+        make_goals(args.seed, args.clay, args.goal_candidates, out=args.out)
+        if args.render:
+            args.render.mkdir(parents=True, exist_ok=True)
+            render_goals(args.render / "goals.png", load_cell().stage.top_z)
         return
     if args.out is None:
         parser.error("OUT_DIR is required unless --make-goals")
-    report = generate(args.out, args.per_shape, args.shapes, args.observation, args.seed)
+    report = generate(args.out, args.per_shape, args.shapes, args.observation, args.seed,
+                      clay=args.clay, render=args.render)
     (args.out / "expert_report.json").write_text(json.dumps(report, indent=2))
     for shape, r in report.items():
         print(f"{shape:5s} expert vs goal: CD {r['chamfer'][0]:.4f} +- {r['chamfer'][1]:.4f}  "

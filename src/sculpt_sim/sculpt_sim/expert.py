@@ -1,11 +1,17 @@
 """Scripted expert: sculpts 'x', 'line' and 'cone' from the default block in the simulator.
 
 Each shape has a canonical plan (below, relative to the stage centre c and stage top t). A
-demonstration randomises it the way human demos vary (the paper stresses their multimodality):
-the order of grasps within each stage of the plan is shuffled, whole plans are mirrored or
-rotated where the shape is symmetric, and every grasp is jittered (+-2 mm, +-3 deg, +-1.5 mm
-width). The goals in config/goals/ are the canonical plans' final states seen through the
-virtual cameras and the fusion pipeline (scripts: `sculpt-gen-demos --make-goals`).
+demonstration randomises it the way human demos vary (the paper stresses their multimodality),
+as far as the faithful (MPM) clay lets the result stay one shape. Clay is path dependent;
+measured on it (CD of the final shape to the canonical plan's, cameras; noise floor 0.0033,
+another particle draw of the same plan 0.0043):
+- X: the order of the two diagonal squeezes 0.005-0.007, the order of the four arm pinches
+  0.010-0.012 (a second, fixed pass over the arms does not undo it: 0.009);
+- all shapes: +-2 mm, +-3 deg, +-1.5 mm jitter 0.005-0.007 on its own.
+So (SHUFFLED, FINISH, JITTER): the stages whose order is shuffled, an optional last pass in
+canonical order, jitter at a quarter of the old amplitudes; the line is no longer mirrored and
+the cone no longer started at another face (each put the final ridge elsewhere). The goals in
+config/goals/ are the medoids of such demonstrations (`sculpt-gen-demos --make-goals`).
 """
 from __future__ import annotations
 
@@ -17,6 +23,9 @@ from sculpt_msgs_py.conventions import wrap_yaw
 
 SHAPES = ("x", "line", "cone")
 PAD_BOTTOM_CLEARANCE = 0.017    # z of a low squeeze: pad bottom 2 mm above the stage top
+SHUFFLED = {"x": (0, 1), "line": (0, 1), "cone": (0, 1)}   # stages whose order varies
+FINISH = {"line": True}    # the last stage once more, canonical order (line: 0.0061 -> 0.0056)
+JITTER = {"xy": 0.0005, "yaw_deg": 0.75, "width": 0.0004}    # +- uniform, per grasp
 
 
 def canonical_plan(shape: str, centre, top: float) -> list[list[list[float]]]:
@@ -49,22 +58,19 @@ def demonstration(shape: str, centre, top: float, rng: np.random.Generator | Non
     """(K, 5) grasps of one demonstration; rng=None gives the canonical plan."""
     stages = canonical_plan(shape, centre, top)
     grasps = []
-    for stage in stages:
-        order = rng.permutation(len(stage)) if rng is not None else range(len(stage))
+    for k, stage in enumerate(stages):
+        shuffle = rng is not None and k in SHUFFLED.get(shape, ())
+        order = rng.permutation(len(stage)) if shuffle else range(len(stage))
         grasps += [stage[i] for i in order]
+    if FINISH.get(shape):
+        grasps += stages[-1]
     g = np.array(grasps, dtype=np.float64)
     if rng is None:
         return g
-    cx, cy = centre
-    if shape == "line" and rng.random() < 0.5:
-        g[:, 0] = 2 * cx - g[:, 0]               # run along the bar the other way
-    if shape == "cone":
-        offset = rng.integers(4) * math.pi / 4   # start the rings at another face
-        g[:, 3] += offset
     if jitter:
-        g[:, :2] += rng.uniform(-0.002, 0.002, (len(g), 2))
-        g[:, 3] += np.radians(rng.uniform(-3, 3, len(g)))
-        g[:, 4] += rng.uniform(-0.0015, 0.0015, len(g))
+        g[:, :2] += rng.uniform(-JITTER["xy"], JITTER["xy"], (len(g), 2))
+        g[:, 3] += np.radians(rng.uniform(-JITTER["yaw_deg"], JITTER["yaw_deg"], len(g)))
+        g[:, 4] += rng.uniform(-JITTER["width"], JITTER["width"], len(g))
     # The gripper is symmetric under a half turn: either yaw of the pair is a valid demo.
     g[:, 3] = wrap_yaw(g[:, 3])
     return g

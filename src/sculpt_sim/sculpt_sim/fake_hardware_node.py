@@ -9,7 +9,8 @@ interface sculpt_msgs/srv/HardwareCommand on ``hardware_service``, so gripper_dr
 same code path as on the real robot.
 - sim: the clay simulator deforms under each squeeze; the cameras show the clay as it is after
   it (the re-render finishes before the squeeze command returns, so no later-stamped cloud
-  shows the old clay). ``/sim/reset`` (std_srvs/Trigger) restores a fresh block.
+  shows the old clay). ``/sim/reset`` (std_srvs/Trigger) restores a fresh block. The clay is
+  ``backend``: mpm (the faithful clay, ~1.5 s a squeeze) or voxel (graph smoke tests only).
 - follow: the simulated clay and cameras only, no arm: every squeeze another driver reports on
   ``squeeze_topic`` (sculpt_msgs/Grasp, the measured hand pose and width; gripper_driver
   publishes them) is applied to the clay. With a simulated Franka (franky_sim) and the driver's
@@ -51,7 +52,7 @@ class FakeHardware(Node):
         self.seed = p("seed", 0).value
         self.reset_jitter = p("reset_jitter", 0.0).value
         self.render_fingers = p("render_fingers", False).value
-        backend = p("backend", "voxel").value
+        backend = p("backend", "mpm").value
         bag = p("bag", "").value
         hardware_service = p("hardware_service", "/sim/hardware").value
         resolution = p("camera_resolution", "").value       # "": the cell config's model

@@ -7,12 +7,12 @@ from sculpt_msgs_py.cell_config import CellConfig, load_cell
 from sculpt_perception.fusion import FusionConfig, fuse_raw
 from sculpt_perception.virtual_camera import cameras_from_cell, finger_boxes, stage_box
 
-from .clay import make_clay
+from .clay import DEFAULT_BACKEND, make_clay
 
 
 class SimulatedCell:
-    def __init__(self, cell: CellConfig | None = None, backend: str = "voxel", seed: int = 0,
-                 **clay_options):
+    def __init__(self, cell: CellConfig | None = None, backend: str = DEFAULT_BACKEND,
+                 seed: int = 0, **clay_options):
         self.cell = cell or load_cell()
         self.clay = make_clay(backend, self.cell, seed=seed, **clay_options)
         self.cameras = cameras_from_cell(self.cell)
@@ -21,8 +21,11 @@ class SimulatedCell:
         self.fusion = FusionConfig.from_cell(self.cell)
         self.rng = np.random.default_rng(seed)
 
-    def reset(self, seed: int | None = None, jitter: float = 0.0) -> None:
-        self.clay.reset(seed, jitter=jitter)
+    def reset(self, seed: int | None = None, jitter: float = 0.0, size=None,
+              yaw: float = 0.0) -> None:
+        """A fresh block: the cell's (or ``size``), its size varied by +-``jitter`` (m),
+        turned by ``yaw`` (rad) about z."""
+        self.clay.reset(seed, size=size, jitter=jitter, yaw=yaw)
         if seed is not None:
             self.rng = np.random.default_rng(seed)
 
@@ -45,7 +48,8 @@ class SimulatedCell:
         """The clay cloud the policy sees (fusion.downsample.points points).
 
         ``cameras``: render the four virtual D415s and run the perception pipeline, exactly as
-        on the real cell (~0.6 s). ``truth``: sample the simulator's surface directly (fast).
+        on the real cell (~0.7 s). ``truth``: the simulator's surface sampled as perception
+        samples (surface + base plane, farthest points; ~0.05 s).
         """
         if mode == "truth":
             return self.clay.surface_cloud(self.fusion.downsample.points,

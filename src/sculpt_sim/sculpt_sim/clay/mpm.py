@@ -1,19 +1,39 @@
-"""MLS-MPM clay (optional dependency: taichi), the PlasticineLab model.
+"""MLS-MPM clay (optional dependency: taichi), the PlasticineLab model: the faithful clay.
 
 Elasto-plastic clay: fixed-corotated elasticity with von Mises plasticity (return mapping on
 the Hencky strain, as PlasticineLab), MLS-MPM transfers with quadratic B-splines. The fingers
 are kinematic boxes (grid nodes inside lose the velocity into the finger, with Coulomb
-friction on the rest), the stage is a sticky floor. A grasp: descend to z, close to width, hold, open,
-retreat, settle. Simulation units: the domain (0.16 m) is 1; gravity and speeds are scaled.
-Volume = sum over particles of p_vol * det(F) (plastic flow preserves it; elastic
-compression is small).
+friction on the rest), the stage is a sticky floor. Simulation units: the domain (0.16 m) is 1;
+gravity and speeds are scaled. Volume = sum over particles of p_vol * det(F).
+
+Why it is fast. Each lever measured with ``sculpt-bench-clay`` on the expert's X plan (s per
+grasp, CD of the shape to the stored reference; noise floor 0.0032-0.0037), 2 cores:
+- the first schedule: descend, close, hold 250, open, retreat, settle 500 substeps:
+  13-22 s (1718-2230 substeps of 8.7 ms);
+- only contact: the finger contact acts along the closing axis only, so a finger descending
+  next to or through clay, an opening finger and a retreating one exert nothing on clay at
+  rest; the squeeze starts with the fingers at z and at the gap where they first touch, and
+  after the hold the fingers are removed (``contact_only``); with a serial scatter: 6.8 s, CD
+  0.0038 (the residual is the particle draw of the block: another seed of the same plan 0.0043);
+- the scatter (P2G) runs serially after a parallel loop that does the SVD and the return
+  mapping: no atomics, 5.9 -> 3.3 ms for the P2G of 10.8k particles (``serial_scatter``;
+  off: 2.15 vs 1.23 s a grasp);
+- after release the clay only rings elastically (sub-millimetre, it never falls below
+  0.05 units/s by itself): 50 substeps settle it, then its velocities are zeroed
+  (``quench``): 1000 -> 50 substeps, CD unchanged; the hold 250 -> 25 (0 also unchanged);
+- kept: finger speed 2 units/s (2.5: CD 0.0042, 3: 0.0050, 4: 0.0072), particles 3.1 mm
+  (3.5 mm: 1.26 s, final CD 0.0046; 4 mm: 0.95 s, 0.0051 -- the 1 s goal at the cost of the
+  fidelity target), dt 4e-4 (already 0.6 of the CFL bound at this stiffness; a softer clay
+  would need proportionally slower fingers, which cancels the gain).
+Result (``fast``): 1.5 s a grasp mean, 1.8 s max, CD 0.0041 after the 8th grasp.
+``profile="reference"`` is the first schedule, the yardstick the benchmark compares against.
 """
+
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from sculpt_msgs_py.cell_config import CellConfig
-
-from .voxel import exposed_faces, sample_surface
 
 _TAICHI_READY = False
 
@@ -28,62 +48,102 @@ def _ti():
     return ti
 
 
+@dataclass(frozen=True)
+class MpmConfig:
+    n_grid: int = 32               # grid nodes along the 0.16 m domain (dx 5 mm)
+    spacing: float = 0.0031        # m between particles in the fresh block
+    dt: float = 4e-4               # substep, simulation seconds (CFL-bound by youngs)
+    youngs: float = 2e3
+    poisson: float = 0.2
+    yield_stress: float = 20.0
+    friction: float = 0.5
+    finger_speed: float = 2.0      # simulation units per second (quasi-static: << wave speed)
+    hold_steps: int = 25           # substeps at the closed width
+    settle_steps: int = 50         # substeps after release (the shape is set by then)
+    quench: bool = True            # end the settle at rest (v = C = 0): real clay does not ring
+    contact_only: bool = True      # skip the free-space phases (see the module doc)
+    serial_scatter: bool = True    # P2G without atomics
+    block_margin: float = 0.02     # m: blocks up to this much larger than the cell's fit
+
+    def __post_init__(self):
+        for name in ("n_grid", "spacing", "dt", "youngs", "yield_stress", "finger_speed"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"mpm option {name} must be > 0, got {getattr(self, name)}")
+        if not 0 <= self.poisson < 0.5:
+            raise ValueError(f"mpm option poisson must be in [0, 0.5), got {self.poisson}")
+
+
+# The reference: the schedule the project's first MPM ran (13-22 s a grasp). Its free-space
+# phases (open, retreat) plus a fixed 500-substep settle are ~1000 substeps after the hold.
+PROFILES = {
+    "reference": dict(contact_only=False, serial_scatter=False, settle_steps=500,
+                      hold_steps=250, quench=False),
+    "fast": dict(),
+}
+
+
+def mpm_config(profile: str = "fast", **overrides) -> MpmConfig:
+    if profile not in PROFILES:
+        raise ValueError(f"unknown mpm profile {profile!r}; one of {sorted(PROFILES)}")
+    known = MpmConfig.__dataclass_fields__
+    unknown = sorted(set(overrides) - set(known))
+    if unknown:
+        raise ValueError(f"unknown mpm option(s) {unknown}; known: {sorted(known)}")
+    return replace(MpmConfig(), **{**PROFILES[profile], **overrides})
+
+
 class MpmClay:
     DOMAIN = 0.16          # m, edge of the simulated cube (stage centre at x = y = 0.5)
+    FLOOR = 3              # grid layers below the stage top
 
-    def __init__(self, cell: CellConfig, seed: int = 0, n_grid: int = 32, spacing: float = 0.0031,
-                 dt: float = 4e-4, youngs: float = 2e3, poisson: float = 0.2,
-                 yield_stress: float = 20.0, finger_speed: float = 2.0, friction: float = 0.5):
+    def __init__(self, cell: CellConfig, seed: int = 0, profile: str = "fast", **options):
         ti = _ti()
         self.ti, self.cell, self.seed = ti, cell, seed
-        self.n_grid, self.dt = n_grid, dt
-        self.dx = 1.0 / n_grid
-        self.spacing = spacing / self.DOMAIN
-        self.finger_speed = finger_speed
-        self.friction = friction
-        self.mu, self.la = youngs / (2 * (1 + poisson)), youngs * poisson / (
-            (1 + poisson) * (1 - 2 * poisson))
-        self.yield_stress = yield_stress
+        self.cfg = cfg = mpm_config(profile, **options)
+        self.profile = profile
+        self.dx = 1.0 / cfg.n_grid
         self.origin = np.array([cell.stage.centre[0] - self.DOMAIN / 2,
                                 cell.stage.centre[1] - self.DOMAIN / 2,
-                                cell.stage.top_z - 3 * self.dx * self.DOMAIN])
-        size = np.asarray(cell.clay.size) / self.DOMAIN
-        counts = np.maximum(1, np.round(size / self.spacing).astype(int))
-        self.n = int(np.prod(counts))
-        self.block_counts = counts
-        self.p_vol = float(np.prod(size) / self.n)
+                                cell.stage.top_z - self.FLOOR * self.dx * self.DOMAIN])
+        biggest = np.asarray(cell.clay.size) + cfg.block_margin
+        self.capacity = int(np.prod(np.ceil(biggest / cfg.spacing) + 1))
+        self.mu = cfg.youngs / (2 * (1 + cfg.poisson))
+        self.la = cfg.youngs * cfg.poisson / ((1 + cfg.poisson) * (1 - 2 * cfg.poisson))
         # (no `from __future__ import annotations` here: taichi reads the kernel annotations)
-        self.x = ti.Vector.field(3, ti.f32, self.n)
-        self.v = ti.Vector.field(3, ti.f32, self.n)
-        self.C = ti.Matrix.field(3, 3, ti.f32, self.n)
-        self.F = ti.Matrix.field(3, 3, ti.f32, self.n)
-        self.grid_v = ti.Vector.field(3, ti.f32, (n_grid,) * 3)
-        self.grid_m = ti.field(ti.f32, (n_grid,) * 3)
+        cap, ng = self.capacity, (cfg.n_grid,) * 3
+        self.x = ti.Vector.field(3, ti.f32, cap)
+        self.v = ti.Vector.field(3, ti.f32, cap)
+        self.C = ti.Matrix.field(3, 3, ti.f32, cap)
+        self.F = ti.Matrix.field(3, 3, ti.f32, cap)
+        self.A = ti.Matrix.field(3, 3, ti.f32, cap)      # per-particle affine momentum
+        self.grid_v = ti.Vector.field(3, ti.f32, ng)
+        self.grid_m = ti.field(ti.f32, ng)
         self._build_kernels()
         self.reset(seed)
 
     # --- kernels -------------------------------------------------------------------------
     def _build_kernels(self):
-        ti = self.ti
-        n_grid, dx, inv_dx, dt = self.n_grid, self.dx, 1.0 / self.dx, self.dt
-        p_vol, p_mass = self.p_vol, self.p_vol * 1.0
-        mu, la, yield_stress = self.mu, self.la, self.yield_stress
+        ti, cfg = self.ti, self.cfg
+        n_grid, dx, inv_dx, dt = cfg.n_grid, self.dx, float(cfg.n_grid), cfg.dt
+        mu, la, yield_stress = self.mu, self.la, cfg.yield_stress
         gravity = -9.8 / self.DOMAIN
-        floor = 3
-        friction = self.friction
-        x, v, C, F, grid_v, grid_m = self.x, self.v, self.C, self.F, self.grid_v, self.grid_m
-        n = self.n
+        floor, friction, serial = self.FLOOR, cfg.friction, cfg.serial_scatter
+        x, v, C, F, A = self.x, self.v, self.C, self.F, self.A
+        grid_v, grid_m = self.grid_v, self.grid_m
+
+        @ti.func
+        def weights(fx_):
+            return [0.5 * (1.5 - fx_) ** 2, 0.75 - (fx_ - 1) ** 2, 0.5 * (fx_ - 0.5) ** 2]
 
         @ti.kernel
-        def substep(fx: ti.f32, fy: ti.f32, fz: ti.f32, c: ti.f32, s: ti.f32, gap: ti.f32,
-                    thick: ti.f32, pad: ti.f32, pad_h: ti.f32, vz: ti.f32, vclose: ti.f32):
+        def substep(n: ti.i32, p_vol: ti.f32, fx: ti.f32, fy: ti.f32, fz: ti.f32, c: ti.f32,
+                    s: ti.f32, gap: ti.f32, thick: ti.f32, pad: ti.f32, pad_h: ti.f32,
+                    vz: ti.f32, vclose: ti.f32):
+            p_mass = p_vol
             for I in ti.grouped(grid_m):
                 grid_v[I] = ti.Vector.zero(ti.f32, 3)
                 grid_m[I] = 0.0
-            for p in range(n):
-                base = (x[p] * inv_dx - 0.5).cast(int)
-                fx_ = x[p] * inv_dx - base.cast(ti.f32)
-                w = [0.5 * (1.5 - fx_) ** 2, 0.75 - (fx_ - 1) ** 2, 0.5 * (fx_ - 0.5) ** 2]
+            for p in range(n):                       # parallel: SVD and return mapping
                 F[p] = (ti.Matrix.identity(ti.f32, 3) + dt * C[p]) @ F[p]
                 U, sig, V = ti.svd(F[p])
                 eps = ti.Vector([ti.log(ti.max(sig[i, i], 1e-4)) for i in ti.static(range(3))])
@@ -99,13 +159,17 @@ class MpmClay:
                 R = U @ V.transpose()
                 stress = 2 * mu * (F[p] - R) @ F[p].transpose() + \
                     ti.Matrix.identity(ti.f32, 3) * la * J * (J - 1)
-                stress = (-dt * p_vol * 4 * inv_dx * inv_dx) * stress
-                affine = stress + p_mass * C[p]
+                A[p] = (-dt * p_vol * 4 * inv_dx * inv_dx) * stress + p_mass * C[p]
+            ti.loop_config(serialize=serial)
+            for p in range(n):                       # scatter (serial: no atomics)
+                base = (x[p] * inv_dx - 0.5).cast(int)
+                fx_ = x[p] * inv_dx - base.cast(ti.f32)
+                w = weights(fx_)
                 for i, j, k in ti.static(ti.ndrange(3, 3, 3)):
                     off = ti.Vector([i, j, k])
                     dpos = (off.cast(ti.f32) - fx_) * dx
                     weight = w[i][0] * w[j][1] * w[k][2]
-                    grid_v[base + off] += weight * (p_mass * v[p] + affine @ dpos)
+                    grid_v[base + off] += weight * (p_mass * v[p] + A[p] @ dpos)
                     grid_m[base + off] += weight * p_mass
             for I in ti.grouped(grid_m):
                 if grid_m[I] > 0:
@@ -141,7 +205,7 @@ class MpmClay:
             for p in range(n):
                 base = (x[p] * inv_dx - 0.5).cast(int)
                 fx_ = x[p] * inv_dx - base.cast(ti.f32)
-                w = [0.5 * (1.5 - fx_) ** 2, 0.75 - (fx_ - 1) ** 2, 0.5 * (fx_ - 0.5) ** 2]
+                w = weights(fx_)
                 new_v = ti.Vector.zero(ti.f32, 3)
                 new_C = ti.Matrix.zero(ti.f32, 3, 3)
                 for i, j, k in ti.static(ti.ndrange(3, 3, 3)):
@@ -155,87 +219,149 @@ class MpmClay:
                 x[p] += dt * v[p]
 
         @ti.kernel
-        def volume() -> ti.f32:
+        def volume(n: ti.i32, p_vol: ti.f32) -> ti.f32:
             total = 0.0
             for p in range(n):
                 total += p_vol * F[p].determinant()
             return total
 
-        self._substep, self._volume = substep, volume
+        @ti.kernel
+        def quench(n: ti.i32):
+            for p in range(n):
+                v[p] = ti.Vector.zero(ti.f32, 3)
+                C[p] = ti.Matrix.zero(ti.f32, 3, 3)
+
+        self._substep_kernel, self._volume = substep, volume
+        self._quench = quench
+
+    def _substep(self, *finger):
+        self._substep_kernel(self.n, self.p_vol, *finger)
 
     # --- interface -----------------------------------------------------------------------
-    def reset(self, seed: int | None = None, size=None, jitter: float = 0.0) -> None:
+    def reset(self, seed: int | None = None, size=None, jitter: float = 0.0,
+              yaw: float = 0.0) -> None:
+        """A fresh block centred on the stage; ``jitter`` (m) varies its size at random and
+        ``yaw`` (rad) turns it about z."""
         rng = np.random.default_rng(self.seed if seed is None else seed)
-        cx, cy, nz = self.block_counts
-        grid = np.stack(np.meshgrid(*[np.arange(k) for k in (cx, cy, nz)], indexing="ij"),
+        size = np.asarray(size if size is not None else self.cell.clay.size, dtype=float)
+        if jitter > 0:
+            size = size + rng.uniform(-jitter, jitter, 3)
+        spacing = self.cfg.spacing
+        counts = np.maximum(1, np.round(size / spacing).astype(int))
+        n = int(np.prod(counts))
+        if n > self.capacity:
+            raise ValueError(f"block {np.round(size, 4).tolist()} m needs {n} particles; "
+                             f"this clay holds {self.capacity} (raise block_margin)")
+        grid = np.stack(np.meshgrid(*[np.arange(k) for k in counts], indexing="ij"),
                         -1).reshape(-1, 3)
-        pos = (grid + 0.5 + rng.uniform(-0.25, 0.25, grid.shape)) * self.spacing
-        pos[:, 0] += 0.5 - cx * self.spacing / 2
-        pos[:, 1] += 0.5 - cy * self.spacing / 2
-        pos[:, 2] += 3 * self.dx
-        self.x.from_numpy(pos.astype(np.float32))
-        self.v.from_numpy(np.zeros((self.n, 3), np.float32))
-        self.C.from_numpy(np.zeros((self.n, 3, 3), np.float32))
-        self.F.from_numpy(np.tile(np.eye(3, dtype=np.float32), (self.n, 1, 1)))
+        local = (grid + 0.5 + rng.uniform(-0.25, 0.25, grid.shape)) * (size / counts)
+        local[:, :2] -= size[:2] / 2
+        c, s = np.cos(yaw), np.sin(yaw)
+        world = np.column_stack([c * local[:, 0] - s * local[:, 1],
+                                 s * local[:, 0] + c * local[:, 1], local[:, 2]])
+        world[:, :2] += self.cell.stage.centre
+        world[:, 2] += self.cell.stage.top_z
+        self.n, self.p_vol = n, float(np.prod(size) / n / self.DOMAIN ** 3)
+        self.block_size = size
+        pad = self.capacity - n
+
+        def padded(a):
+            return np.concatenate([a, np.zeros((pad,) + a.shape[1:], np.float32)])
+
+        self.x.from_numpy(padded(self._to_sim(world).astype(np.float32)))
+        self.v.from_numpy(np.zeros((self.capacity, 3), np.float32))
+        self.C.from_numpy(np.zeros((self.capacity, 3, 3), np.float32))
+        self.F.from_numpy(np.tile(np.eye(3, dtype=np.float32), (self.capacity, 1, 1)))
         self.volume0 = self.volume
+        self._surface_cache = None
 
     @property
     def volume(self) -> float:
-        return float(self._volume()) * self.DOMAIN ** 3
+        return float(self._volume(self.n, self.p_vol)) * self.DOMAIN ** 3
 
     def _to_sim(self, xyz):
         return (np.asarray(xyz, float) - self.origin) / self.DOMAIN
 
     def positions(self) -> np.ndarray:
-        return self.x.to_numpy().astype(np.float64) * self.DOMAIN + self.origin
+        """(n, 3) particle positions in the base frame (m)."""
+        return self.x.to_numpy()[:self.n].astype(np.float64) * self.DOMAIN + self.origin
 
     def grasp(self, grasp) -> dict:
-        g = self.cell.gripper
+        cfg, g = self.cfg, self.cell.gripper
         x, y, z, yaw, width = np.asarray(grasp, float)
         fx, fy, fz = self._to_sim([x, y, z])
         c, s = float(np.cos(yaw)), float(np.sin(yaw))
         thick, pad = g.finger_thickness / self.DOMAIN, g.pad_width / 2 / self.DOMAIN
         pad_h = g.pad_height / self.DOMAIN
-        top = float(self.x.to_numpy()[:, 2].max()) + 2 * self.dx
         gap_open, gap_closed = g.max_opening / 2 / self.DOMAIN, width / 2 / self.DOMAIN
-        speed = self.finger_speed
-        steps = 0
+        speed, dt = cfg.finger_speed, cfg.dt
+        self._surface_cache = None
+        steps = {"approach": 0, "close": 0, "hold": 0, "release": 0, "settle": 0}
 
-        def run(z_from, z_to, gap_from, gap_to, n_min=0):
-            nonlocal steps
+        def run(phase, z_from, z_to, gap_from, gap_to, n_min=0):
             dist = max(abs(z_to - z_from), abs(gap_to - gap_from))
-            n = max(n_min, int(np.ceil(dist / (speed * self.dt))))
+            n = max(n_min, int(np.ceil(dist / (speed * dt))))
             for i in range(n):
                 a = (i + 1) / max(n, 1)
                 zz = z_from + (z_to - z_from) * a
                 gap = gap_from + (gap_to - gap_from) * a
-                vz = (z_to - z_from) / (n * self.dt) if n else 0.0
-                vc = (gap_from - gap_to) / (n * self.dt) if n else 0.0
+                vz = (z_to - z_from) / (n * dt) if n else 0.0
+                vc = (gap_from - gap_to) / (n * dt) if n else 0.0
                 self._substep(fx, fy, zz, c, s, gap, thick, pad, pad_h, vz, vc)
-            steps += n
+            steps[phase] += n
 
-        run(top, fz, gap_open, gap_open)                     # descend
-        run(fz, fz, gap_open, gap_closed)                    # close to width
-        run(fz, fz, gap_closed, gap_closed, n_min=250)       # hold
-        run(fz, fz, gap_closed, gap_open)                    # open
-        run(fz, top, gap_open, gap_open)                     # retreat
-        run(10.0, 10.0, gap_open, gap_open, n_min=500)       # settle (fingers away)
-        return {"substeps": steps, "volume_ratio": self.volume / self.volume0}
+        if cfg.contact_only:
+            gap_from = self._first_contact_gap(fx, fy, fz, c, s, gap_open, gap_closed, pad,
+                                               pad_h)
+            run("close", fz, fz, gap_from, gap_closed)
+            run("hold", fz, fz, gap_closed, gap_closed, n_min=cfg.hold_steps)
+        else:
+            top = float(self.x.to_numpy()[:self.n, 2].max()) + 2 * self.dx
+            run("approach", top, fz, gap_open, gap_open)
+            run("close", fz, fz, gap_open, gap_closed)
+            run("hold", fz, fz, gap_closed, gap_closed, n_min=cfg.hold_steps)
+            run("release", fz, fz, gap_closed, gap_open)
+            run("release", fz, top, gap_open, gap_open)
+        settled = self._settle(thick, pad, pad_h)
+        steps["settle"] = settled
+        total = sum(steps.values())
+        return {"substeps": total, "phases": steps, "volume_ratio": self.volume / self.volume0}
 
-    def occupancy(self, h: float = 0.0025):
-        pts = self.positions()
-        origin = np.array([self.origin[0], self.origin[1], self.cell.stage.top_z])
-        ijk = np.floor((pts - origin) / h).astype(int)
-        shape = (int(self.DOMAIN / h),) * 2 + (int(0.12 / h),)
-        ijk = np.clip(ijk, 0, np.array(shape) - 1)
-        occ = np.zeros(shape, bool)
-        occ[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = True
-        return occ, origin, h
+    def _first_contact_gap(self, fx, fy, fz, c, s, gap_open, gap_closed, pad, pad_h) -> float:
+        """The half-gap at which closing fingers first reach clay (grid support included)."""
+        p = self.x.to_numpy()[:self.n]
+        du = (p[:, 0] - fx) * c + (p[:, 1] - fy) * s
+        dv = -(p[:, 0] - fx) * s + (p[:, 1] - fy) * c
+        margin = 2 * self.dx           # a particle reaches grid nodes 1.5 dx away
+        near = (np.abs(dv) <= pad + margin) & (p[:, 2] >= fz - 0.5 * pad_h - margin)
+        if not near.any():
+            return gap_closed
+        reach = float(np.abs(du[near]).max()) + margin
+        return float(np.clip(reach, gap_closed, gap_open))
 
+    def _settle(self, thick, pad, pad_h) -> int:
+        """Substeps with the fingers gone, then the clay at rest."""
+        away = (10.0, 10.0, 10.0, 1.0, 0.0, 1.0, thick, pad, pad_h, 0.0, 0.0)
+        for _ in range(self.cfg.settle_steps):
+            self._substep(*away)
+        if self.cfg.quench:
+            self._quench(self.n)
+        return self.cfg.settle_steps
+
+    # --- observation -----------------------------------------------------------------------
     def surface(self, samples_per_face: int = 2):
-        occ, origin, h = self.occupancy()
-        return exposed_faces(occ, origin, h, samples_per_face)
+        """Points and outward normals on the clay's surface (what the cameras see)."""
+        from .surface import particle_surface
+        if self._surface_cache is None:
+            self._surface_cache = particle_surface(self.positions(), self.cfg.spacing,
+                                                   self.cell.stage.top_z)
+        return self._surface_cache.faces(samples_per_face)
 
     def surface_cloud(self, n: int = 2048, seed: int = 0, with_base: bool = True):
-        occ, origin, h = self.occupancy()
-        return sample_surface(occ, origin, h, n, seed, with_base)
+        """Ground-truth observation: n points on the true surface (+ its base), sampled as
+        perception samples the fused cloud."""
+        from .surface import particle_surface
+        if self._surface_cache is None:
+            self._surface_cache = particle_surface(self.positions(), self.cfg.spacing,
+                                                   self.cell.stage.top_z)
+        return self._surface_cache.cloud(self.cell, n, seed, with_base)

@@ -50,19 +50,22 @@ class VoxelClay:
         self.reset(seed)
 
     # --- state -------------------------------------------------------------------------
-    def reset(self, seed: int | None = None, size=None, jitter: float = 0.0) -> None:
-        """A fresh block on the stage; ``jitter`` (m) varies its size at random (seeded)."""
+    def reset(self, seed: int | None = None, size=None, jitter: float = 0.0,
+              yaw: float = 0.0) -> None:
+        """A fresh block on the stage; ``jitter`` (m) varies its size at random (seeded),
+        ``yaw`` (rad) turns it about z."""
         self.rng = np.random.default_rng(self.seed if seed is None else seed)
         size = np.asarray(size if size is not None else self.cell.clay.size, dtype=float)
         if jitter > 0:
             size = size + self.rng.uniform(-jitter, jitter, 3)
-        h = self.cfg.voxel
-        centres = self.cell_centres_axes()
+        ax, ay, az = self.cell_centres_axes()
         cx, cy = self.cell.stage.centre
-        in_x = np.abs(centres[0] - cx) < size[0] / 2
-        in_y = np.abs(centres[1] - cy) < size[1] / 2
-        in_z = centres[2] - self.origin[2] < size[2]
-        self.occ = in_x[:, None, None] & in_y[None, :, None] & in_z[None, None, :]
+        dx, dy = ax[:, None] - cx, ay[None, :] - cy
+        c, s = np.cos(yaw), np.sin(yaw)
+        footprint = (np.abs(c * dx + s * dy) < size[0] / 2) & \
+            (np.abs(-s * dx + c * dy) < size[1] / 2)
+        self.occ = footprint[:, :, None] & (az - self.origin[2] < size[2])[None, None, :]
+        h = self.cfg.voxel
         self.voxel_volume = h ** 3
 
     def cell_centres_axes(self):
