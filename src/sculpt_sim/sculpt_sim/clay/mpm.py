@@ -349,19 +349,19 @@ class MpmClay:
         return self.cfg.settle_steps
 
     # --- observation -----------------------------------------------------------------------
-    def surface(self, samples_per_face: int = 2):
-        """Points and outward normals on the clay's surface (what the cameras see)."""
+    def _surface(self):
+        """The particles' surface, computed once per state (cameras and truth share it)."""
         from .surface import particle_surface
         if self._surface_cache is None:
             self._surface_cache = particle_surface(self.positions(), self.cfg.spacing,
                                                    self.cell.stage.top_z)
-        return self._surface_cache.faces(samples_per_face)
+        return self._surface_cache
+
+    def surface(self, samples_per_face: int = 2):
+        """Points and outward normals on the clay's surface (what the cameras see)."""
+        return self._surface().faces(samples_per_face)
 
     def surface_cloud(self, n: int = 2048, seed: int = 0, with_base: bool = True):
         """Ground-truth observation: n points on the true surface (+ its base), sampled as
         perception samples the fused cloud."""
-        from .surface import particle_surface
-        if self._surface_cache is None:
-            self._surface_cache = particle_surface(self.positions(), self.cfg.spacing,
-                                                   self.cell.stage.top_z)
-        return self._surface_cache.cloud(self.cell, n, seed, with_base)
+        return self._surface().cloud(self.cell, n, seed, with_base)
