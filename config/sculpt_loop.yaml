@@ -6,6 +6,7 @@ sculpt_loop:
     replan_each_grasp: false     # false: execute the whole predicted chunk (as the reference)
     seed: 0                      # 0: random sampling; N: prediction k of an episode uses seed N*1000+k
     cd_threshold: 0.0            # m: stop when the Chamfer distance is below (0 = off)
+    min_grasps: 0                # a stop token before this many grasps is ignored, the policy asked again
     capture_timeout: 10.0
     predict_timeout: 60.0
     execute_timeout: 120.0

@@ -125,6 +125,9 @@ def test_small_evaluation_run_writes_tables_and_figures(tiny_setup, tmp_path):
     assert json.loads((out / "results.json").read_text()) == results
     with pytest.raises(SystemExit):    # other start blocks would mix into these results
         evaluate_main([a for a in args if a not in ("--starts", "varied")])
+    assert run["loop"] == {"replan_each_grasp": False, "min_grasps": 0}
+    with pytest.raises(SystemExit):    # nor episodes of another loop
+        evaluate_main(args + ["--replan-each-grasp"])
 
 
 def test_overshoot_confusion_and_varied_starts():

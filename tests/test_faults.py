@@ -66,8 +66,10 @@ def test_camera_unplugged_fused_around_when_min_cameras_allows(launch, ros_clien
 
 
 def test_policy_server_killed_mid_episode_no_stale_grasps(launch, ros_client):
+    # min_grasps: the first grasp must not hang on the policy's stop decision (compact says
+    # done on the fresh block in about 1 sampling seed in 20).
     procs = launch_graph(
-        launch, SLOW_ARM, sculpt_loop=LOOP,
+        launch, SLOW_ARM, sculpt_loop=LOOP + ["-p", "min_grasps:=1"],
         policy_server=["-p", "policies:=['compact=models/compact']",
                        "-p", "default_policy:=compact"])
     handle, feedback = start_sculpt(ros_client, "x", 8)

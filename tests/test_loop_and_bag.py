@@ -73,6 +73,29 @@ os.kill(os.getpid(), 9)
 """
 
 
+def test_a_stop_token_before_min_grasps_is_asked_again():
+    """The policy says done on the fresh block, then on every state: with min_grasps 2 the
+    loop executes the chunks' grasps and asks again until two grasps are done."""
+    executed, capture, _, execute = fake_cell()
+    grasp = np.array([0.6, 0.0, 0.13, 0.1, 0.03])
+    answers = iter([Prediction(np.zeros((0, 5)), True, np.zeros((0, 6)), 0.0),
+                    Prediction(grasp[None], True, np.zeros((0, 6)), 0.0),
+                    Prediction(grasp[None], True, np.zeros((0, 6)), 0.0),
+                    Prediction(np.zeros((0, 5)), True, np.zeros((0, 6)), 0.0)])
+    out = sculpt(GOAL, capture, lambda *a: next(answers), execute,
+                 LoopSettings(max_grasps=9, min_grasps=2), with_emd=False)
+    assert len(executed) == 2 and out.stop_reason == "policy done"
+    # Default 0: the first stop token is taken.
+    out = sculpt(GOAL, capture, lambda *a: Prediction(np.zeros((0, 5)), True, np.zeros((0, 6)),
+                                                     0.0), execute, LoopSettings(), with_emd=False)
+    assert len(out.grasps) == 0 and out.stop_reason == "policy done"
+    # A policy that only ever says done before min_grasps is an abort with the reason.
+    with pytest.raises(LoopAborted, match="stop token before min_grasps"):
+        sculpt(GOAL, capture, lambda *a: Prediction(np.zeros((0, 5)), True, np.zeros((0, 6)),
+                                                    0.0), execute, LoopSettings(min_grasps=1),
+               with_emd=False)
+
+
 def test_killed_recorder_leaves_a_readable_bag_that_repairs(tmp_path):
     path = tmp_path / "episode"
     proc = subprocess.run([sys.executable, "-c", RECORDER, str(path)])

@@ -110,6 +110,62 @@ def test_chunks_pad_with_last_action_and_stop_flag():
     assert len(grasps) == 2 and done
 
 
+def test_final_state_samples_teach_stopping_at_the_finished_shape():
+    norm = MinMaxNormalizer([0.55, -0.05, 0.11, -1.6, 0.0, -1], [0.65, 0.05, 0.15, 1.6, 0.08, 1])
+    demos = toy_demos(n_demos=2, steps=3)
+    plain = DemoDataset(demos, norm, 4, 64, CENTRE, augment=False)
+    final = DemoDataset(demos, norm, 4, 64, CENTRE, augment=False, final_state=True)
+    assert len(plain) == 6 and len(final) == 8           # + one finished state per demo
+    assert (0, 3) in final.index and (0, 3) not in plain.index
+    state, _, prev, chunk = final[final.index.index((0, 3))]
+    np.testing.assert_array_equal(chunk[:, 5].numpy(), [1, 1, 1, 1])     # nothing left to do
+    np.testing.assert_allclose(state.numpy().mean(0), demos[0].states[3].mean(0), atol=2e-3)
+    np.testing.assert_allclose(prev.numpy()[:5], norm.normalize(
+        np.append(demos[0].actions[2], -1))[:5], atol=1e-6)    # after the last grasp
+
+
+def test_rotation_range_limits_the_augmentation():
+    norm = MinMaxNormalizer([0.5, -0.1, 0.11, -1.6, 0.0, -1], [0.7, 0.1, 0.15, 1.6, 0.08, 1])
+    demos = toy_demos(n_demos=1, steps=3)
+    first = demos[0].actions[0]
+    for limit in (0, 10, 180):
+        ds = DemoDataset(demos, norm, 4, 64, CENTRE, rotation_deg=limit)
+        assert len(ds) == 3 * 360                       # 360 draws of each step, any range
+        turns = []
+        for item in range(0, 360, 7):                   # draws of step 0
+            chunk = norm.denormalize(ds[item][3].numpy().astype(np.float64))
+            turn = math.atan2(chunk[0, 1] - CENTRE[1], chunk[0, 0] - CENTRE[0]) - \
+                math.atan2(first[1] - CENTRE[1], first[0] - CENTRE[0])
+            turns.append(math.degrees(math.remainder(turn, 2 * math.pi)))
+        assert max(abs(t) for t in turns) <= limit + 0.5, (limit, turns)
+        if limit:
+            assert max(abs(t) for t in turns) > 0.6 * limit, (limit, turns)
+    with pytest.raises(ValueError, match="rotation_deg"):
+        DemoDataset(demos, norm, 4, 64, CENTRE, rotation_deg=200)
+    # With no rotation the draws still differ in the points drawn.
+    ds = DemoDataset(demos, norm, 4, 64, CENTRE, rotation_deg=0)
+    assert not torch.equal(ds[0][0], ds[1][0])
+
+
+def test_separate_goal_encoder_is_trained_and_saved(tmp_path):
+    with pytest.raises(ValueError, match="goal_encoder"):
+        PolicyConfig.from_dict({**TINY, "goal_encoder": "twin"})
+    torch.manual_seed(0)
+    norm = MinMaxNormalizer([0.55, -0.05, 0.11, -1.6, 0.0, -1], [0.65, 0.05, 0.15, 1.6, 0.08, 1])
+    policy = SculptDiffPolicy(PolicyConfig.from_dict({**TINY, "goal_encoder": "separate"}), norm)
+    assert tiny_policy().goal_encoder is None               # the paper's: one shared encoder
+    s = torch.rand(3, 128, 3) * 0.05 + 0.1
+    policy.loss(s, s.flip(0), torch.zeros(3, 6), torch.rand(3, 4, 6) * 2 - 1).backward()
+    grads = [p.grad for p in policy.goal_encoder.parameters()]
+    assert all(g is not None for g in grads) and sum(float(g.abs().sum()) for g in grads) > 0
+    save_checkpoint(tmp_path / "ck", policy.eval())
+    loaded, _ = load_checkpoint(tmp_path / "ck")
+    assert loaded.cfg.goal_encoder == "separate"
+    for a, b in zip(loaded.goal_encoder.state_dict().values(),
+                    policy.goal_encoder.state_dict().values()):
+        torch.testing.assert_close(a, b)
+
+
 def toy_demos(n_demos=2, steps=3, seed=0):
     """States that differ (a block growing along x) with one distinct action per state."""
     rng = np.random.default_rng(seed)
@@ -131,7 +187,8 @@ def test_tiny_model_overfits_a_few_demos(tmp_path):
     demos = toy_demos()
     cfg = {"policy": TINY, "train": {"batch_size": 16, "lr": 1e-3, "weight_decay": 1e-6,
                                      "warmup_steps": 20, "steps": 1500, "ema_power": 0.75,
-                                     "val_every": 1500, "save_every": 1500, "seed": 0}}
+                                     "val_every": 1500, "save_every": 1500, "seed": 0,
+                                     "final_state": True}}
     # No rotation augmentation for the overfit check: DemoDataset(augment=False) via Test split.
     for d in demos:
         d.split = "Train"
@@ -158,6 +215,10 @@ def test_tiny_model_overfits_a_few_demos(tmp_path):
     # With the reference sampler (DDPM-100) the first action of every demonstrated state is
     # reproduced within 1.5 cm on x, y and width (measured here: 0.3-14 mm, median ~4 mm).
     assert max(errors) < 0.015 and np.median(errors) < 0.007, errors
+    # final_state: at each finished shape the policy says done, with no grasp left.
+    for d in demos:
+        p = pred.predict(d.states[-1], d.goal, d.actions[-1], seed=1, sampler="ddpm")
+        assert p.done and len(p.grasps) == 0, p.chunk
     log = (tmp_path / "ckpt" / "train_log.csv").read_text().splitlines()
     assert log[0] == "step,loss,val_loss,lr,seconds" and len(log) == 1501
 

@@ -24,4 +24,6 @@ train:
   save_every: 500
   bf16: false
   seed: 0
+  final_state: true        # also learn to stop at a finished shape (training_samples.py)
+  rotation_deg: 0          # no rotation: the goals are fixed files (training_samples.py)
   shapes: [x, line, cone]

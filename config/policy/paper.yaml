@@ -26,4 +26,6 @@ train:
   save_every: 2000
   bf16: true
   seed: 0
+  final_state: true        # also learn to stop at a finished shape (training_samples.py)
+  rotation_deg: 180        # the paper's: any whole degree, state and goal together
   shapes: [x, line, cone]

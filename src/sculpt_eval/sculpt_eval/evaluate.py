@@ -2,7 +2,7 @@
 
     sculpt-eval --data DATA --out out/eval [--shapes x line cone] [--runs 5]
         [--policy NAME=SPEC ...] [--max-grasps 12] [--observation cameras|truth] [--ros]
-        [--clay mpm|voxel] [--starts default|varied]
+        [--clay mpm|voxel] [--starts default|varied] [--replan-each-grasp] [--min-grasps K]
 
 Each policy (spec as for policy_server: a checkpoint dir, heuristic[:mode], vinn:ckpt:data;
 ``{shape}`` in a spec is replaced by the shape, for single-goal policies) sculpts each shape
@@ -74,8 +74,10 @@ def starts_mismatch(results: dict, starts: str) -> str:
     return ""
 
 
-def run_episode(sim, predictor, goal, seed, max_grasps, observation, starts="default"):
-    """One closed-loop episode in the simulated cell; returns a JSON-able record."""
+def run_episode(sim, predictor, goal, seed, max_grasps, observation, starts="default",
+                replan_each_grasp=False, min_grasps=0):
+    """One closed-loop episode in the simulated cell; returns a JSON-able record.
+    ``replan_each_grasp`` / ``min_grasps``: the loop's settings (sculpt_robot.loop)."""
     block = start_block(seed, starts, sim.cell)
     sim.reset(seed, size=block["size"], yaw=block["yaw"])
     clock = {"t": 0}
@@ -102,19 +104,37 @@ def run_episode(sim, predictor, goal, seed, max_grasps, observation, starts="def
 
     try:
         out = loop.sculpt(goal, capture, predict, execute,
-                          loop.LoopSettings(max_grasps=max_grasps))
+                          loop.LoopSettings(max_grasps=max_grasps, min_grasps=min_grasps,
+                                            replan_each_grasp=replan_each_grasp))
         failed = False
     except loop.LoopAborted as exc:          # scored where it stopped, and counted as failed
         out, failed = exc.partial, True
         out.stop_reason = f"aborted: {exc}"
     goal_xyz = goal.xyz if isinstance(goal, loop.Observation) else np.asarray(goal)
     start_cd = None if out.initial_state is None else chamfer(out.initial_state, goal_xyz)
-    return {"seed": seed, "start": block, "grasps": [r.grasp.tolist() for r in out.grasps],
+    return {"seed": seed, "start": block, "loop": loop_record(replan_each_grasp, min_grasps),
+            "grasps": [r.grasp.tolist() for r in out.grasps],
             "start_chamfer": start_cd,
             "chamfer_per_grasp": [float(r.chamfer) for r in out.grasps],
             "n_grasps": len(out.grasps), "stop_reason": out.stop_reason, "failed": failed,
             "inference_time": float(np.mean(times)) if times else 0.0,
             "final_state": np.round(out.final_state, 5).tolist(), **out.metrics}
+
+
+def loop_record(replan_each_grasp: bool, min_grasps: int) -> dict:
+    return {"replan_each_grasp": bool(replan_each_grasp), "min_grasps": int(min_grasps)}
+
+
+def loop_mismatch(results: dict, wanted: dict) -> dict | None:
+    """The loop settings of a saved episode that differ from ``wanted`` (records without
+    them ran the defaults), else None."""
+    for policies in results.values():
+        for records in policies.values():
+            for r in records:
+                saved = r.get("loop") or loop_record(False, 0)
+                if saved != wanted:
+                    return saved
+    return None
 
 
 def overshoot(run) -> float | None:
@@ -261,7 +281,7 @@ def tsne_png(checkpoint, demos, path):
     rng = np.random.default_rng(0)
     feats, index = [], []
     for d in demos:
-        zs, _ = embed_clouds(policy.encoder, policy.cfg, list(d.states),
+        zs, _ = embed_clouds(policy, list(d.states),
                              [d.goal] * len(d.states), rng)
         feats.append(zs)
         index += list(range(len(d.states)))
@@ -289,13 +309,17 @@ def main(argv=None) -> None:
                         help="mpm: the faithful clay; voxel: a smoke test, not a figure")
     parser.add_argument("--starts", choices=("default", "varied"), default="default",
                         help="varied: start blocks +-1 cm a side, turned about z (per seed)")
+    parser.add_argument("--replan-each-grasp", action="store_true",
+                        help="execute only each chunk's first grasp, then ask again")
+    parser.add_argument("--min-grasps", type=int, default=0,
+                        help="stop tokens before this many grasps are not taken (loop.py)")
     parser.add_argument("--tsne", default="models/compact", help="checkpoint for tsne.png")
     parser.add_argument("--ros", action="store_true",
                         help="run the episodes through the ROS graph (cameras observation)")
     args = parser.parse_args(argv)
-    if args.ros and args.starts != "default":
-        parser.error("--starts varied needs the library episodes: /sim/reset makes the "
-                     "default block")
+    if args.ros and (args.starts != "default" or args.replan_each_grasp or args.min_grasps):
+        parser.error("--starts varied, --replan-each-grasp and --min-grasps need the library "
+                     "episodes (the ROS graph takes them from sculpt_loop's parameters)")
     specs = dict(p.split("=", 1) for p in args.policy) or dict(DEFAULT_POLICIES)
     args.out.mkdir(parents=True, exist_ok=True)
     results_path = args.out / "results.json"
@@ -304,6 +328,11 @@ def main(argv=None) -> None:
     if mixed:
         parser.error(f"{results_path} holds episodes from {mixed} start blocks; resuming with "
                      f"--starts {args.starts} would mix them: use another --out")
+    wanted_loop = loop_record(args.replan_each_grasp, args.min_grasps)
+    saved_loop = loop_mismatch(results, wanted_loop)
+    if saved_loop is not None:
+        parser.error(f"{results_path} holds episodes run with loop settings {saved_loop}, not "
+                     f"{wanted_loop}: use another --out")
     sim = SimulatedCell(seed=0, backend=args.clay)
     goals = {s: load_goal(s) for s in args.shapes}
     jobs = [(s, n, r) for s in args.shapes for n in specs for r in range(args.runs)]
@@ -325,7 +354,8 @@ def main(argv=None) -> None:
                 if spec not in predictors:
                     predictors[spec] = make_predictor(spec)
                 record = run_episode(sim, predictors[spec], goals[shape], 1000 + run,
-                                     args.max_grasps, args.observation, args.starts)
+                                     args.max_grasps, args.observation, args.starts,
+                                     args.replan_each_grasp, args.min_grasps)
             results.setdefault(shape, {}).setdefault(name, []).append(record)
             tmp = results_path.with_suffix(".tmp")
             tmp.write_text(json.dumps(results))

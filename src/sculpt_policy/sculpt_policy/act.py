@@ -1,7 +1,7 @@
 """ACT baseline (Zhao et al. 2023) on the same point-cloud latents: a CVAE transformer that
 predicts the action chunk, without temporal aggregation, as the paper ran it.
 
-Observation tokens: encode(state), encode(goal) (the shared PointBERT, fine-tuned end to end)
+Observation tokens: encode(state), encode(goal) (the shared PointBERT or the goal's own, fine-tuned end to end)
 and the previous action, each projected to d_model. Training: a transformer encoder reads
 [cls, observation tokens, action tokens] and gives the style latent z (mean, log-variance);
 a transformer decoder with H learned queries reads [z, observation tokens] and outputs the
@@ -13,7 +13,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .conditioning import normalise_clouds, normalise_previous
+from .conditioning import encode_clouds, make_goal_encoder, normalise_previous
 from .pointbert import PointBERT
 from .policy_config import ACTION_DIM
 
@@ -24,6 +24,7 @@ class ACTPolicy(nn.Module):
         self.cfg, self.normalizer = cfg, normalizer
         d, latent = cfg.act_dim, cfg.act_latent
         self.encoder = PointBERT(cfg.encoder)
+        self.goal_encoder = make_goal_encoder(cfg)
         zdim = cfg.encoder.latent_dim
         self.obs_proj = nn.ModuleList([nn.Linear(zdim, d), nn.Linear(zdim, d),
                                        nn.Linear(ACTION_DIM, d)])
@@ -40,8 +41,7 @@ class ACTPolicy(nn.Module):
         self.head = nn.Linear(d, ACTION_DIM)
 
     def _obs_tokens(self, state, goal, prev):
-        s, g = normalise_clouds(state, goal, self.cfg.cloud_scale)
-        zs, zg = self.encoder(torch.cat([s, g], 0)).chunk(2, 0)
+        zs, zg = encode_clouds(self.encoder, self.goal_encoder, state, goal, self.cfg.cloud_scale)
         return torch.stack([self.obs_proj[0](zs), self.obs_proj[1](zg),
                             self.obs_proj[2](prev.to(zs.dtype))], dim=1)
 

@@ -1,6 +1,10 @@
 """How the policies are conditioned, shared by diffusion, ACT and VINN: cloud normalisation,
 the previous action, and the encoder's embedding of (state, goal).
 
+Encoders: one PointBERT for state and goal ("shared", the paper's), or a second one for the goal
+("separate"): measured on the shared compact policy, the X and Line goals' latents were as close
+as two resamplings of one goal, and the policy's first grasps for 'line' were its 'x' grasps.
+
 Cloud normalisation (our choice, documented): both clouds are centred on the *state's*
 centroid, so the goal keeps its position relative to the clay, and divided by a fixed
 ``cloud_scale`` (0.1 m) instead of each cloud's own radius, so the clay's absolute size,
@@ -22,6 +26,7 @@ import torch
 from sculpt_msgs_py.conventions import wrap_yaw
 
 from .normalizer import MinMaxNormalizer
+from .pointbert import PointBERT
 from .policy_config import ACTION_DIM
 from .prediction import resample
 
@@ -34,6 +39,21 @@ def normalise_clouds(state: torch.Tensor, goal: torch.Tensor, scale: float):
     """Centre both (B, N, 3) clouds on the state's centroid, divide by a fixed scale."""
     centre = state.mean(dim=1, keepdim=True)
     return (state - centre) / scale, (goal - centre) / scale
+
+
+def make_goal_encoder(cfg):
+    """The goal's own PointBERT for ``goal_encoder: separate``, else None (shared)."""
+    return PointBERT(cfg.encoder) if cfg.goal_encoder == "separate" else None
+
+
+def encode_clouds(encoder, goal_encoder, state: torch.Tensor, goal: torch.Tensor,
+                  scale: float) -> tuple:
+    """Latents (zs, zg) of (B, N, 3) clouds, normalised as normalise_clouds; the goal through
+    ``goal_encoder`` when there is one."""
+    s, g = normalise_clouds(state, goal, scale)
+    if goal_encoder is None:
+        return encoder(torch.cat([s, g], 0)).chunk(2, 0)
+    return encoder(s), goal_encoder(g)
 
 
 def normalise_previous(normalizer: MinMaxNormalizer, previous,
@@ -52,12 +72,11 @@ def normalise_previous(normalizer: MinMaxNormalizer, previous,
 
 
 @torch.no_grad()
-def embed_clouds(encoder, cfg, states, goals, rng: np.random.Generator) -> tuple:
-    """Encoder latents (zs, zg) as numpy arrays of the states and goals (lists of (N, 3)),
-    resampled to cfg.num_points and normalised as the policy sees them."""
-    n = cfg.num_points
+def embed_clouds(policy, states, goals, rng: np.random.Generator) -> tuple:
+    """A policy's encoder latents (zs, zg) as numpy arrays of the states and goals (lists of
+    (N, 3)), resampled to its num_points and normalised as the policy sees them."""
+    n = policy.cfg.num_points
     s = torch.from_numpy(np.stack([resample(x, n, rng) for x in states]))
     g = torch.from_numpy(np.stack([resample(x, n, rng) for x in goals]))
-    s, g = normalise_clouds(s, g, cfg.cloud_scale)
-    zs, zg = encoder(torch.cat([s, g], 0)).chunk(2, 0)
+    zs, zg = encode_clouds(policy.encoder, policy.goal_encoder, s, g, policy.cfg.cloud_scale)
     return zs.numpy(), zg.numpy()

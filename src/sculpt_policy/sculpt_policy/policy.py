@@ -1,9 +1,9 @@
 """SculptDiff: goal-conditioned point-cloud diffusion policy.
 
 Observation O = cat(encode(state), previous action (normalised, 6 dims with stop flag),
-encode(goal)), one encoder shared by state and goal and fine-tuned end to end (clouds
-normalised as in conditioning.py). A 1D conditional U-Net predicts the noise of a chunk of H
-actions of 6 dims (x, y, z, yaw, width, stop flag in {-1, +1}).
+encode(goal)), one encoder shared by state and goal (or the goal's own: ``goal_encoder``),
+fine-tuned end to end (clouds normalised as in conditioning.py). A 1D conditional U-Net
+predicts the noise of a chunk of H actions of 6 dims (x, y, z, yaw, width, stop flag +-1).
 """
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .conditioning import normalise_clouds, normalise_previous
+from .conditioning import encode_clouds, make_goal_encoder, normalise_previous
 from .diffusion import NoiseSchedule
 from .normalizer import MinMaxNormalizer
 from .pointbert import PointBERT
@@ -25,15 +25,14 @@ class SculptDiffPolicy(nn.Module):
         self.cfg = cfg
         self.normalizer = normalizer
         self.encoder = PointBERT(cfg.encoder)
+        self.goal_encoder = make_goal_encoder(cfg)
         cond_dim = 2 * cfg.encoder.latent_dim + ACTION_DIM
         self.noise_net = ConditionalUnet1D(ACTION_DIM, cond_dim, cfg.down_dims, cfg.kernel_size,
                                            cfg.n_groups, cfg.step_embed_dim)
         self.schedule = NoiseSchedule(cfg.train_steps)
 
     def observation(self, state, goal, prev_norm):
-        s, g = normalise_clouds(state, goal, self.cfg.cloud_scale)
-        latents = self.encoder(torch.cat([s, g], dim=0))
-        zs, zg = latents.chunk(2, dim=0)
+        zs, zg = encode_clouds(self.encoder, self.goal_encoder, state, goal, self.cfg.cloud_scale)
         return torch.cat([zs, prev_norm.to(zs.dtype), zg], dim=-1)
 
     def loss(self, state, goal, prev_norm, actions_norm, generator=None) -> torch.Tensor:

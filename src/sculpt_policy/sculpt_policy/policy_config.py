@@ -8,6 +8,7 @@ from .pointbert import EncoderConfig
 
 ACTION_DIM = 6      # x, y, z, yaw, width, stop flag
 FIRST_PREVIOUS = ("home", "zeros")
+GOAL_ENCODERS = ("shared", "separate")
 # What a checkpoint's config.json means when it lacks a key added later: the behaviour it was
 # trained with, not today's default.
 CHECKPOINT_DEFAULTS = {"first_previous": "zeros"}
@@ -37,8 +38,14 @@ class PolicyConfig:
     # the authors' (their home pose, normalised, stop flag -1; conditioning.py); "zeros" is
     # what checkpoints written before this option used (mid-range, flag 0).
     first_previous: str = "home"
+    # The goal cloud's encoder: "shared" (the paper's: the state's PointBERT) or "separate" (a
+    # PointBERT of its own, trained only to tell goals apart; conditioning.py).
+    goal_encoder: str = "shared"
 
     def __post_init__(self):
+        if self.goal_encoder not in GOAL_ENCODERS:
+            raise ValueError(f"policy config goal_encoder must be one of {GOAL_ENCODERS}, "
+                             f"got {self.goal_encoder!r}")
         if self.first_previous not in FIRST_PREVIOUS:
             raise ValueError(f"policy config first_previous must be one of {FIRST_PREVIOUS}, "
                              f"got {self.first_previous!r}")

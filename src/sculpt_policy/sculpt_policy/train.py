@@ -162,16 +162,19 @@ def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=Tr
         start = state["step"]
     net = torch.nn.parallel.DistributedDataParallel(model) if distributed else model
     batch = int(tcfg["batch_size"])
+    final_state = bool(tcfg.get("final_state", False))     # training_samples.py
     train_set = DemoDataset(train_demos, normalizer, pcfg.horizon, pcfg.num_points, centre,
                             augment=True, seed=seed + 1000 * rank + start,
-                            first_previous=pcfg.first_previous)
+                            first_previous=pcfg.first_previous, final_state=final_state,
+                            rotation_deg=int(tcfg.get("rotation_deg", 180)))
     sampler = torch.utils.data.RandomSampler(train_set, replacement=True,
                                              num_samples=(steps - start) * batch)
     loader = torch.utils.data.DataLoader(train_set, batch_size=batch, sampler=sampler,
                                          num_workers=int(tcfg.get("num_workers", 0)),
                                          drop_last=True)
     val_set = DemoDataset(val_demos or train_demos, normalizer, pcfg.horizon, pcfg.num_points,
-                          centre, augment=False, seed=12345, first_previous=pcfg.first_previous)
+                          centre, augment=False, seed=12345, first_previous=pcfg.first_previous,
+                          final_state=final_state)
     use_bf16 = bool(tcfg.get("bf16", False))
     log_path = out_dir / "train_log.csv"
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -273,6 +276,8 @@ def init_encoder_from_pointbert(model, path, log=print) -> dict:
     if not path.is_file():
         raise FileNotFoundError(f"--pointbert {path}: no such file")
     report = load_pointbert_checkpoint(model.encoder, path)
+    if model.goal_encoder is not None:          # a separate goal encoder starts from it too
+        model.goal_encoder.load_state_dict(model.encoder.state_dict())
     if not report["loaded"]:
         raise ValueError(f"--pointbert {path}: no key matched the encoder (unexpected: "
                          f"{report['unexpected'][:8]}...; shape mismatches: "

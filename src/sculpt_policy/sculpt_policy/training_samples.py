@@ -3,9 +3,20 @@
 A sample: (state_j, goal, previous action a_{j-1} (the authors' home pose at j = 0), chunk a_j
 .. a_{j+H-1}), at a random start step j, rotated by a random whole degree about the vertical
 axis through the stage centre: state, goal and actions together (xy rotated, yaw offset and
-wrapped with the gripper's half-turn symmetry). Chunks past the last grasp are padded with the
+wrapped with the gripper's half-turn symmetry).
+
+``rotation_deg``: the largest rotation drawn (180: any whole degree, the paper's; R < 180: the
+whole degrees in [-R, R]; 0: none, the samples then differ only in the points drawn). Turning
+state and goal together teaches grasps relative to the goal's orientation, which the policy must
+then read from the goal cloud to a few degrees: measured on the paper-style compact policy, its
+X grasps at the unturned goal came out at yaws spread over +-60 deg instead of the demos' +-45. Chunks past the last grasp are padded with the
 last action and the stop flag +1 (the reference code never trains its stop token). 360
 rotations x steps of each demo, drawn on the fly.
+
+``final_state``: also train on each demo's finished state (j = K, after the last grasp) with a
+chunk of nothing but stop flags. Without it the finished shape is never an input, so the stop
+token only ever appears behind grasps still to make: measured on held-out demos, the policy then
+predicts more grasps at every finished state (8 of 8 samples, all shapes).
 """
 from __future__ import annotations
 
@@ -57,17 +68,25 @@ def all_action_rows(demos, centre_xy) -> np.ndarray:
 
 
 class DemoDataset(torch.utils.data.Dataset):
-    """Indexes (demo, step, rotation); ``length`` is 360 x steps summed over demos."""
+    """Indexes (demo, step, draw); ``length`` is 360 x steps summed over demos."""
 
     def __init__(self, demos, normalizer, horizon: int, num_points: int, centre_xy,
-                 augment: bool = True, seed: int = 0, first_previous: str = "home"):
+                 augment: bool = True, seed: int = 0, first_previous: str = "home",
+                 final_state: bool = False, rotation_deg: int = 180):
         self.demos = demos
         self.first_previous = first_previous     # step 0's previous action (conditioning.py)
         self.normalizer = normalizer
         self.horizon, self.num_points = horizon, num_points
         self.centre_xy = np.asarray(centre_xy, np.float64)
         self.augment = augment
-        self.index = [(i, j) for i, d in enumerate(demos) for j in range(len(d.actions))]
+        last = 1 if final_state else 0          # j = K: the finished state, all stop flags
+        self.index = [(i, j) for i, d in enumerate(demos) for j in range(len(d.actions) + last)]
+        if not 0 <= rotation_deg <= 180 or int(rotation_deg) != rotation_deg:
+            raise ValueError(f"rotation_deg must be a whole number in 0..180, "
+                             f"got {rotation_deg!r}")
+        # Every (demo, step) has 360 draws (other points each); draw k turns it by angles[k % n].
+        self.angles = (np.arange(360) if rotation_deg == 180 else
+                       np.arange(-int(rotation_deg), int(rotation_deg) + 1))
         self.rotations = 360 if augment else 1
         self.seed = seed
 
@@ -79,7 +98,7 @@ class DemoDataset(torch.utils.data.Dataset):
         i, j = self.index[pair]
         demo = self.demos[i]
         rng = np.random.default_rng((self.seed, item))
-        angle = math.radians(deg) if self.augment else 0.0
+        angle = math.radians(self.angles[deg % len(self.angles)]) if self.augment else 0.0
         state = resample(demo.states[j], self.num_points, rng)
         goal = resample(demo.goal, self.num_points, rng)
         state = rotate_about(state, self.centre_xy, angle)

@@ -32,7 +32,7 @@ class VINNPolicy:
                  centre_xy=None, shapes=None, batch: int = 64):
         self.name = "vinn"
         policy, _ = load_checkpoint(checkpoint)
-        self.encoder, self.cfg = policy.encoder.eval(), policy.cfg
+        self.policy, self.cfg = policy.eval(), policy.cfg
         self.num_points = self.cfg.num_points
         if centre_xy is None:       # rotations about the stage axis, as in training
             centre_xy = load_cell().stage.centre
@@ -55,7 +55,7 @@ class VINNPolicy:
         self.actions = np.array(actions)      # NaN rows: "stop"
 
     def _embed(self, states, goals) -> np.ndarray:
-        zs, zg = embed_clouds(self.encoder, self.cfg, states, goals, self.rng)
+        zs, zg = embed_clouds(self.policy, states, goals, self.rng)
         return np.concatenate([zs, zg], -1)
 
     def predict(self, state, goal, previous=None, seed: int = 0) -> Prediction:

@@ -41,6 +41,8 @@ class LoopSettings:
     replan_each_grasp: bool = False      # False: execute the whole predicted chunk
     cd_threshold: float = 0.0            # stop when CD to the goal < this (0 = off)
     max_empty_predictions: int = 2       # a policy that returns no grasp and no stop token
+    min_grasps: int = 0                  # a stop token before this many grasps is not taken:
+    # the policy is asked again (a fresh block is never the goal; 0 = always take it)
 
 
 @dataclass
@@ -111,12 +113,14 @@ def _run(result, goal, capture, predict, execute, settings, on_grasp, cancelled,
         pred: Prediction = predict(state, goal, previous)
         chunk = pred.grasps if not settings.replan_each_grasp else pred.grasps[:1]
         if len(chunk) == 0:
-            if pred.done:
+            if pred.done and len(result.grasps) >= settings.min_grasps:
                 result.stop_reason = "policy done"
                 break
             empty += 1
             if empty >= settings.max_empty_predictions:
-                raise LoopAborted("the policy returned no grasp and no stop token "
+                why = "no stop token" if not pred.done else \
+                    f"a stop token before min_grasps ({settings.min_grasps})"
+                raise LoopAborted(f"the policy returned no grasp and {why} "
                                   f"{empty} times in a row")
             continue
         empty = 0
@@ -138,7 +142,8 @@ def _run(result, goal, capture, predict, execute, settings, on_grasp, cancelled,
         if cancelled():
             result.stop_reason = "canceled"
             break
-        if pred.done and len(chunk) == len(pred.grasps):
+        if pred.done and len(chunk) == len(pred.grasps) and \
+                len(result.grasps) >= settings.min_grasps:
             result.stop_reason = "policy done"
             break
     result.final_state = state.xyz

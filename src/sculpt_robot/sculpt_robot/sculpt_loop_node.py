@@ -67,7 +67,8 @@ class SculptLoopNode(Node):
         p = self.declare_parameter
         self.settings = LoopSettings(max_grasps=p("max_grasps", 15).value,
                                      replan_each_grasp=p("replan_each_grasp", False).value,
-                                     cd_threshold=p("cd_threshold", 0.0).value)
+                                     cd_threshold=p("cd_threshold", 0.0).value,
+                                     min_grasps=p("min_grasps", 0).value)
         self.capture_timeout = p("capture_timeout", 10.0).value
         self.predict_timeout = p("predict_timeout", 60.0).value
         self.execute_timeout = p("execute_timeout", 120.0).value
@@ -82,6 +83,8 @@ class SculptLoopNode(Node):
                                  f"{self.get_parameter(name).value!r}")
         if self.settings.max_grasps < 1:
             raise ValueError(f"parameter max_grasps must be >= 1, got {self.settings.max_grasps}")
+        if self.settings.min_grasps < 0:
+            raise ValueError(f"parameter min_grasps must be >= 0, got {self.settings.min_grasps}")
         self.goals_dir = p("goals_dir", str(goals_dir())).value
         self.record_dir = p("record_dir", "").value
         self.seed = p("seed", 0).value          # 0: random sampling; else seed*1000 + step
