@@ -2,8 +2,9 @@
 the previous action, and the encoder's embedding of (state, goal).
 
 Encoders: one PointBERT for state and goal ("shared", the paper's), or a second one for the goal
-("separate"): measured on the shared compact policy, the X and Line goals' latents were as close
-as two resamplings of one goal, and the policy's first grasps for 'line' were its 'x' grasps.
+("separate"). Measured on the shared compact policy trained with full rotations: the X and Line
+goals' latents were barely further apart than two resamplings of one goal, and its first grasps
+for 'line' were its 'x' grasps (VINN on the same latents still tells the goals apart).
 
 Cloud normalisation (our choice, documented): both clouds are centred on the *state's*
 centroid, so the goal keeps its position relative to the clay, and divided by a fixed

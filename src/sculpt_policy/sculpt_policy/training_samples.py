@@ -5,13 +5,14 @@ A sample: (state_j, goal, previous action a_{j-1} (the authors' home pose at j =
 axis through the stage centre: state, goal and actions together (xy rotated, yaw offset and
 wrapped with the gripper's half-turn symmetry).
 
+Chunks past the last grasp are padded with the last action and the stop flag +1 (the reference
+code never trains its stop token). 360 draws x steps of each demo, drawn on the fly.
+
 ``rotation_deg``: the largest rotation drawn (180: any whole degree, the paper's; R < 180: the
-whole degrees in [-R, R]; 0: none, the samples then differ only in the points drawn). Turning
+whole degrees in [-R, R]; 0: none, the draws then differ only in the points drawn). Turning
 state and goal together teaches grasps relative to the goal's orientation, which the policy must
-then read from the goal cloud to a few degrees: measured on the paper-style compact policy, its
-X grasps at the unturned goal came out at yaws spread over +-60 deg instead of the demos' +-45. Chunks past the last grasp are padded with the
-last action and the stop flag +1 (the reference code never trains its stop token). 360
-rotations x steps of each demo, drawn on the fly.
+then read from the goal cloud; our goals are fixed files. Measured (docs/eval/levers.md): with
+R 0 the first grasps' widths follow the goal, which with 180 they did not for 'line'.
 
 ``final_state``: also train on each demo's finished state (j = K, after the last grasp) with a
 chunk of nothing but stop flags. Without it the finished shape is never an input, so the stop
