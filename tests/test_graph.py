@@ -1,6 +1,7 @@
 """The whole cell graph in separate processes: sculpting in the voxel sim, and a recorded
 episode replayed through fake_hardware (replay) + cloud_fusion + the loop."""
 
+import numpy as np
 import pytest
 
 from cell_graph import collect_states, launch_graph, sculpt
@@ -15,13 +16,17 @@ FIXTURE = REPO / "tests" / "fixtures" / "replay_x"
 
 def test_whole_graph_sculpts_in_the_voxel_sim(launch, ros_client):
     launch_graph(launch, ["-p", "camera_rate:=2.0"])
+    seen = collect_states(ros_client)
     result, feedback = sculpt(ros_client, "x", 3)
     assert result.success, result.message
     assert result.grasps_executed == 3 and [f.grasp_index for f in feedback] == [1, 2, 3]
     assert all(0 < f.chamfer < 0.05 for f in feedback)
     assert 0 < result.chamfer < 0.05 and 0 < result.emd < 0.05 and result.hausdorff > 0
-    # The clay changed: the CD after the last grasp differs from the one after the first.
-    assert feedback[-1].chamfer != pytest.approx(feedback[0].chamfer, abs=1e-4)
+    # A fresh capture after every grasp (start + 3), not one cloud re-sent. (Comparing the CDs
+    # after grasps 1 and 3 was flaky: the heuristic's wide squeezes can leave them within
+    # 0.05 mm; that a squeeze changes the clay is test_sim's.)
+    ros_client.wait_for(lambda: len(seen) >= 4, 10, "a state after each grasp")
+    assert not any(np.array_equal(a, b) for a, b in zip(seen, seen[1:]))
 
 
 def test_unknown_goal_aborts_with_a_reason(launch, ros_client):
