@@ -9,7 +9,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial.distance import cdist
 
 from sculpt_eval.evaluate import (confusion, markdown_tables, overshoot, start_block,
-                                  starts_mismatch, summarise)
+                                  settings_mismatch, summarise)
 from sculpt_eval.evaluate import main as evaluate_main
 from sculpt_msgs_py.cell_config import load_cell
 from sculpt_msgs_py.goals import load_goal
@@ -152,9 +152,13 @@ def test_overshoot_confusion_and_varied_starts():
     assert np.all(np.abs(np.array(a["size"]) - cell.clay.size) <= 0.01)
     assert start_block(5, "default", cell) == {"size": None, "yaw": 0.0}
     saved = {"x": {"p": [{"start": a}]}, "line": {"p": [{}]}}      # {}: an older record
-    assert starts_mismatch(saved, "default") == "varied"
-    assert starts_mismatch({"x": {"p": [{}]}}, "varied") == "default"
-    assert starts_mismatch({"x": {"p": [{"start": a}]}}, "varied") == ""
+    defaults = {"starts": "default", "loop": {"replan_each_grasp": False, "min_grasps": 0}}
+    varied = dict(defaults, starts="varied")
+    assert settings_mismatch(saved, defaults) == varied
+    assert settings_mismatch({"x": {"p": [{}]}}, varied) == defaults
+    assert settings_mismatch({"x": {"p": [{"start": a}]}}, varied) is None
+    replanned = {"start": a, "loop": {"replan_each_grasp": True, "min_grasps": 2}}
+    assert settings_mismatch({"x": {"p": [replanned]}}, varied)["loop"]["min_grasps"] == 2
 
 
 @pytest.mark.ros

@@ -1,5 +1,6 @@
 """SculptDiff policy: modules, normaliser, augmentation, checkpoints, and a tiny model that
 overfits a few demonstrations."""
+import json
 import math
 
 import numpy as np
@@ -17,6 +18,8 @@ from sculpt_policy.pointbert import (EncoderConfig, PointBERT, farthest_point_sa
 from sculpt_policy.policy import SculptDiffPolicy
 from sculpt_policy.policy_config import PolicyConfig
 from sculpt_policy.prediction import split_chunk
+from sculpt_policy.probe import GraspClassifier, yaw_off_deg
+from sculpt_policy.probe import main as probe_main
 from sculpt_policy.train import train
 from sculpt_policy.training_samples import (DemoDataset, chunk_with_stop, rotate_about,
                                             rotate_actions)
@@ -84,6 +87,56 @@ def test_normalizer_round_trip_and_constant_dims():
     off = y + np.array([0.0, 0.3, 0.0])
     np.testing.assert_allclose(n.denormalize(off)[:, 1], [1.0, 1.0])
     np.testing.assert_allclose(n2.denormalize(torch.tensor(off)).numpy()[:, 1], [1.0, 1.0])
+
+
+def test_yaw_cut_keeps_a_mode_at_the_wrap_in_one_piece():
+    # Line's demonstrated yaws: +89.6 and -89.7 deg are one grasp (the gripper's half turn).
+    line, x = np.radians([89.6, -89.7, 90.0, -89.0]), np.radians([45.0, -44.0, 46.0, -45.0])
+    rows = np.array([[0.6, 0.0, 0.13, y, 0.03, -1.0] for y in np.concatenate([line, x])])
+    fitted, convention = MinMaxNormalizer.fit(rows, cut_yaw=True), MinMaxNormalizer.fit(rows)
+    assert convention.yaw_cut == -math.pi / 2
+    # The cut lies in an empty arc, >= 22 deg from every demonstrated yaw (mod 180).
+    gap = np.abs(np.remainder(np.degrees(rows[:, 3] - fitted.yaw_cut) + 90, 180) - 90)
+    assert gap.min() > 22, np.degrees(fitted.yaw_cut)
+    yaws = fitted.normalize(rows)[:4, 3]
+    assert np.ptp(yaws) < 0.05, yaws                    # one cluster for the model
+    assert np.ptp(convention.normalize(rows)[:4, 3]) > 1.9   # opposite ends of [-1, 1]
+    # Back out in the grasp convention, [-pi/2, pi/2), numpy and torch alike; saved and loaded.
+    for n in (fitted, MinMaxNormalizer.from_dict(fitted.to_dict())):
+        back = n.denormalize(n.normalize(rows))
+        assert np.all((back[:, 3] >= -math.pi / 2) & (back[:, 3] < math.pi / 2))
+        np.testing.assert_allclose(np.sin(2 * (back[:, 3] - rows[:, 3])), 0, atol=1e-9)
+        np.testing.assert_allclose(back[:, [0, 1, 2, 4, 5]], rows[:, [0, 1, 2, 4, 5]])
+        t = n.denormalize(torch.tensor(n.normalize(rows))).numpy()
+        np.testing.assert_allclose(t, back, atol=1e-9)
+    # A checkpoint saved before the cut existed keeps the convention's wrap.
+    old = MinMaxNormalizer.from_dict({"low": list(fitted.low), "high": list(fitted.high)})
+    assert old.yaw_cut == -math.pi / 2
+
+
+def test_training_chunks_see_the_yaw_in_the_fitted_cut():
+    demos = toy_demos(n_demos=2, steps=3)
+    for d, sign in zip(demos, (1, -1)):
+        d.actions[:, 3] = sign * math.radians(89.5)     # one line, named from both ends
+    from sculpt_policy.train import make_normalizer
+    norm = make_normalizer("fitted", demos, CENTRE, log=None, rotation_deg=0)
+    assert abs(math.degrees(norm.yaw_cut)) < 45          # the wrap moved away from +-90
+    convention = make_normalizer("fitted", demos, CENTRE, log=None, rotation_deg=0,
+                                 yaw_cut="convention")
+    assert convention.yaw_cut == -math.pi / 2
+
+    def model_yaw_spread_deg(n):
+        """How far apart (deg) the model's yaw targets and previous yaws of the one line lie."""
+        ds = DemoDataset(demos, n, 4, 64, CENTRE, augment=False)
+        yaws = np.concatenate([ds[i][3].numpy()[:, 3] for i in range(len(ds))])
+        prevs = np.array([ds[i][2].numpy()[3] for i in range(len(ds)) if ds.index[i][1] > 0])
+        return [math.degrees(np.ptp(v) * n.span[3] / 2) for v in (yaws, prevs)]
+    assert max(model_yaw_spread_deg(norm)) < 1.5
+    assert min(model_yaw_spread_deg(convention)) > 178
+    # With no rotation the ranges are the demonstrations' own (2 % margin), not a turned stage.
+    np.testing.assert_allclose([norm.low[1], norm.high[1]], [-0.0004, 0.0204], atol=1e-4)
+    with pytest.raises(ValueError, match="yaw_cut must be one of"):
+        make_normalizer("fitted", demos, CENTRE, log=None, yaw_cut="middle")
 
 
 def test_rotation_keeps_the_grasp_on_the_same_clay_point():
@@ -221,6 +274,29 @@ def test_tiny_model_overfits_a_few_demos(tmp_path):
         assert p.done and len(p.grasps) == 0, p.chunk
     log = (tmp_path / "ckpt" / "train_log.csv").read_text().splitlines()
     assert log[0] == "step,loss,val_loss,lr,seconds" and len(log) == 1501
+    # The offline probes (sculpt-probe-policy) of the demonstrations in the authors' layout,
+    # demo 1 held out: the overfit policy's first yaws are the demonstrated ones, it follows
+    # its goal, and it stops at the finished shape and nowhere before.
+    for k, d in enumerate(demos):
+        write_demo(tmp_path / "demos", "X", "Train" if k == 0 else "Test", k, d.states,
+                   d.actions, d.goal)
+    probe_main([f"{tmp_path / 'ckpt'}?sampler=ddpm", "--data", str(tmp_path / "demos"),
+                "--samples", "2", "--json", str(tmp_path / "probe.json")])
+    result = json.loads((tmp_path / "probe.json").read_text())[f"{tmp_path / 'ckpt'}?sampler=ddpm"]
+    assert result["X"]["yaw_off_deg"] < 8, result     # the demo's yaws are 23 deg apart
+    assert result["X"]["goal"] == {"confusion": {"X": 2}, "follows": 1.0}
+    assert result["X"]["stops_now"] == {"fresh": 0.0, "between": 0.0, "finished": 1.0}
+    assert result["X"]["ends_early"] == 0.0
+
+
+def test_probe_measures_yaw_modulo_a_half_turn_and_classifies_grasps():
+    np.testing.assert_allclose(yaw_off_deg(np.radians([89.6, 0.0, 30.0]), np.radians([-89.7, 45, -45])),
+                               [0.7, 45.0, 15.0], atol=1e-9)
+    line = np.array([[0.6, 0.0, 0.13, math.pi / 2 - 0.01, 0.03]])
+    x = np.array([[0.6, 0.0, 0.13, math.pi / 4, 0.04], [0.6, 0.0, 0.13, -math.pi / 4, 0.04]])
+    classify = GraspClassifier({"Line": line, "X": x})
+    assert classify([0.6, 0.0, 0.13, -math.pi / 2 + 0.02, 0.031]) == "Line"   # across the wrap
+    assert classify([0.61, 0.0, 0.13, -0.7, 0.038]) == "X"
 
 
 def test_checkpoint_save_load_gives_identical_predictions(tmp_path):

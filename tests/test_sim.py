@@ -107,6 +107,20 @@ def test_demonstrations_vary_but_stay_valid(cell):
     assert not np.allclose(a, b)
     for g in np.concatenate([a, b]):
         plan_grasp(g, cell)        # inside the workspace
+    # --fixed-order: the canonical order in every demonstration, only the jitter varies;
+    # shuffled, X starts at +45 and at -45 deg among a few seeds.
+    canonical = demonstration("x", cell.stage.centre, cell.stage.top_z, None)
+    firsts = set()
+    for seed in range(6):
+        fixed = demonstration("x", cell.stage.centre, cell.stage.top_z,
+                              np.random.default_rng(seed), fixed_order=True)
+        turn = np.remainder(fixed[:, 3] - canonical[:, 3] + math.pi / 2, math.pi) - math.pi / 2
+        assert np.abs(turn).max() < math.radians(0.8)       # the same yaws, up to the jitter
+        assert not np.array_equal(fixed, canonical)
+        shuffled = demonstration("x", cell.stage.centre, cell.stage.top_z,
+                                 np.random.default_rng(seed))
+        firsts.add(int(round(math.degrees(shuffled[0, 3]))))
+    assert {45, -45} <= firsts, firsts
 
 
 def test_grasp_plan_phases_poses_and_limits(cell):

@@ -25,4 +25,5 @@ train:
   seed: 0
   final_state: true        # also learn to stop at a finished shape (training_samples.py)
   rotation_deg: 0          # no rotation: the goals are fixed files (training_samples.py)
+  yaw_cut: widest_gap      # yaw's wrap where no demonstrated yaw lies (normalizer.py)
   shapes: [x, line, cone]

@@ -10,8 +10,10 @@ policy:
   n_groups: 8
   step_embed_dim: 64
   train_steps: 100
-  sampler: ddim
-  inference_steps: 10
+  # DDPM-100, the paper's sampler: measured on held-out demos, DDIM-10's chunks follow the
+  # initial noise more than the goal (docs/eval/levers.md); ?sampler=ddim&steps=10 is 3x faster.
+  sampler: ddpm
+  inference_steps: 10     # for sampler ddim only
   cloud_scale: 0.1
 train:
   batch_size: 64
@@ -26,4 +28,5 @@ train:
   seed: 0
   final_state: true        # also learn to stop at a finished shape (training_samples.py)
   rotation_deg: 0          # no rotation: the goals are fixed files (training_samples.py)
+  yaw_cut: widest_gap      # yaw's wrap where no demonstrated yaw lies (normalizer.py)
   shapes: [x, line, cone]

@@ -28,4 +28,5 @@ train:
   seed: 0
   final_state: true        # also learn to stop at a finished shape (training_samples.py)
   rotation_deg: 180        # the paper's: any whole degree, state and goal together
+  yaw_cut: widest_gap      # yaw's wrap where no demonstrated yaw lies (normalizer.py)
   shapes: [x, line, cone]

@@ -32,6 +32,7 @@ setup(
             "sculpt-train = sculpt_policy.train:main",
             "sculpt-bench-policy = sculpt_policy.bench:main",
             "sculpt-load-policy = sculpt_policy.load_test:main",
+            "sculpt-probe-policy = sculpt_policy.probe:main",
         ],
     },
 )

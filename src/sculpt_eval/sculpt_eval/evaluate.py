@@ -61,19 +61,6 @@ def start_block(seed: int, starts: str, cell) -> dict:
     return {"size": np.round(size, 5).tolist(), "yaw": float(rng.uniform(-np.pi / 2, np.pi / 2))}
 
 
-def starts_mismatch(results: dict, starts: str) -> str:
-    """'default' or 'varied' when a saved episode's start block is not what ``starts`` makes
-    (records without one were default), else ''."""
-    for policies in results.values():
-        for records in policies.values():
-            for r in records:
-                size = (r.get("start") or {}).get("size")
-                kind = "default" if size is None else "varied"
-                if kind != starts:
-                    return kind
-    return ""
-
-
 def run_episode(sim, predictor, goal, seed, max_grasps, observation, starts="default",
                 replan_each_grasp=False, min_grasps=0):
     """One closed-loop episode in the simulated cell; returns a JSON-able record.
@@ -125,13 +112,21 @@ def loop_record(replan_each_grasp: bool, min_grasps: int) -> dict:
     return {"replan_each_grasp": bool(replan_each_grasp), "min_grasps": int(min_grasps)}
 
 
-def loop_mismatch(results: dict, wanted: dict) -> dict | None:
-    """The loop settings of a saved episode that differ from ``wanted`` (records without
-    them ran the defaults), else None."""
+def episode_settings(record: dict) -> dict:
+    """What an episode was run with, beyond its policy and seed: the start blocks ('default' or
+    'varied') and the loop settings (records without them ran the defaults)."""
+    varied = (record.get("start") or {}).get("size") is not None
+    return {"starts": "varied" if varied else "default",
+            "loop": record.get("loop") or loop_record(False, 0)}
+
+
+def settings_mismatch(results: dict, wanted: dict) -> dict | None:
+    """The settings (episode_settings) of the first saved episode that differ from ``wanted``,
+    else None: resuming with other settings would mix two experiments in one table."""
     for policies in results.values():
         for records in policies.values():
             for r in records:
-                saved = r.get("loop") or loop_record(False, 0)
+                saved = episode_settings(r)
                 if saved != wanted:
                     return saved
     return None
@@ -324,15 +319,12 @@ def main(argv=None) -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     results_path = args.out / "results.json"
     results = json.loads(results_path.read_text()) if results_path.exists() else {}
-    mixed = starts_mismatch(results, args.starts)
-    if mixed:
-        parser.error(f"{results_path} holds episodes from {mixed} start blocks; resuming with "
-                     f"--starts {args.starts} would mix them: use another --out")
-    wanted_loop = loop_record(args.replan_each_grasp, args.min_grasps)
-    saved_loop = loop_mismatch(results, wanted_loop)
-    if saved_loop is not None:
-        parser.error(f"{results_path} holds episodes run with loop settings {saved_loop}, not "
-                     f"{wanted_loop}: use another --out")
+    wanted = {"starts": args.starts,
+              "loop": loop_record(args.replan_each_grasp, args.min_grasps)}
+    saved = settings_mismatch(results, wanted)
+    if saved is not None:
+        parser.error(f"{results_path} holds episodes run with {saved}, not {wanted}: resuming "
+                     f"would mix them, use another --out")
     sim = SimulatedCell(seed=0, backend=args.clay)
     goals = {s: load_goal(s) for s in args.shapes}
     jobs = [(s, n, r) for s in args.shapes for n in specs for r in range(args.runs)]

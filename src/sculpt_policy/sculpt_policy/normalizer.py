@@ -1,6 +1,14 @@
 """Min-max normaliser of action dimensions to [-1, 1], saved with the checkpoint: fitted on the
 data (``sculpt-train --normalizer fitted``) or the reference code's hard-coded ranges
-(``official``, ``official_normalizer``), which the data must fit (``check_within``)."""
+(``official``, ``official_normalizer``), which the data must fit (``check_within``).
+
+Yaw is an angle with the gripper's half-turn symmetry: the model sees it as a number in the
+half-turn [yaw_cut, yaw_cut + pi). The grasp convention wraps at -pi/2 (the default cut, the
+authors' range), which is where Line's demonstrated yaws lie: +89.6 and -89.7 deg are one grasp
+but opposite ends of [-1, 1], so a sampler that hedges between them lands in the middle, a
+squeeze across the line (measured, docs/eval/levers.md). ``fit`` puts the cut in the middle of
+the widest empty arc of the data's yaws instead, so no demonstrated mode straddles it.
+"""
 from __future__ import annotations
 
 import math
@@ -9,8 +17,29 @@ import numpy as np
 import torch
 
 
+YAW_DIM = 3                       # index of yaw in an action row (ACTION_NAMES)
+DEFAULT_YAW_CUT = -math.pi / 2     # the grasp convention's own wrap (conventions.wrap_yaw)
+
+
+def unwrap_yaw(yaw, cut: float):
+    """Yaw (rad, any value; numpy or torch) as the equivalent angle in [cut, cut + pi)."""
+    return cut + (yaw - cut) % math.pi
+
+
+def widest_gap_cut(yaws) -> float:
+    """The middle of the widest arc of the half-turn circle that holds none of ``yaws`` (rad):
+    the cut that keeps every cluster of demonstrated yaws in one piece."""
+    y = np.sort(np.asarray(yaws, np.float64).ravel() % math.pi)
+    if y.size == 0:
+        return DEFAULT_YAW_CUT
+    gaps = np.diff(np.append(y, y[0] + math.pi))
+    i = int(np.argmax(gaps))
+    return float(unwrap_yaw(y[i] + gaps[i] / 2, DEFAULT_YAW_CUT))
+
+
 class MinMaxNormalizer:
-    def __init__(self, low, high, eps: float = 1e-6):
+    def __init__(self, low, high, eps: float = 1e-6, yaw_cut: float = DEFAULT_YAW_CUT):
+        self.yaw_cut = float(yaw_cut)
         self.low = np.asarray(low, np.float64)
         self.high = np.asarray(high, np.float64)
         # A constant dimension (e.g. one z for every grasp of a single-goal data set) normalises
@@ -22,30 +51,51 @@ class MinMaxNormalizer:
         self.out_scale = np.where(varies, self.span / 2, 0.0)
 
     @classmethod
-    def fit(cls, data, margin: float = 0.0) -> "MinMaxNormalizer":
-        data = np.asarray(data, np.float64).reshape(-1, np.shape(data)[-1])
+    def fit(cls, data, margin: float = 0.0, cut_yaw: bool = False) -> "MinMaxNormalizer":
+        """Min-max of ``data`` (rows of actions) padded by ``margin`` of each span; with
+        ``cut_yaw`` (rows of >= 4 dims) yaw's cut first goes to the widest empty arc."""
+        data = np.array(data, np.float64).reshape(-1, np.shape(data)[-1])
+        cut = DEFAULT_YAW_CUT
+        if cut_yaw and data.shape[1] > YAW_DIM:
+            cut = widest_gap_cut(data[:, YAW_DIM])
+            data[:, YAW_DIM] = unwrap_yaw(data[:, YAW_DIM], cut)
         low, high = data.min(0), data.max(0)
         pad = (high - low) * margin
-        return cls(low - pad, high + pad)
+        return cls(low - pad, high + pad, yaw_cut=cut)
+
+    def yaw_in_cut(self, x):
+        """x with its yaw column (if it has one) as the angle in [cut, cut + pi)."""
+        if np.shape(x)[-1] <= YAW_DIM:
+            return x
+        x = x.clone() if isinstance(x, torch.Tensor) else np.array(x, np.float64)
+        x[..., YAW_DIM] = unwrap_yaw(x[..., YAW_DIM], self.yaw_cut)
+        return x
 
     def normalize(self, x):
+        x = self.yaw_in_cut(x)
         if isinstance(x, torch.Tensor):
             return (x - torch.as_tensor(self.mid, dtype=x.dtype, device=x.device)) * \
                 torch.as_tensor(2 / self.span, dtype=x.dtype, device=x.device)
-        return (np.asarray(x) - self.mid) * (2 / self.span)
+        return (x - self.mid) * (2 / self.span)
 
     def denormalize(self, y):
+        """Back to actions; yaw in the grasp convention (wrapped to [-pi/2, pi/2))."""
         if isinstance(y, torch.Tensor):
-            return y * torch.as_tensor(self.out_scale, dtype=y.dtype, device=y.device) + \
+            out = y * torch.as_tensor(self.out_scale, dtype=y.dtype, device=y.device) + \
                 torch.as_tensor(self.mid, dtype=y.dtype, device=y.device)
-        return np.asarray(y) * self.out_scale + self.mid
+        else:
+            out = np.asarray(y) * self.out_scale + self.mid
+        if np.shape(out)[-1] > YAW_DIM:
+            out[..., YAW_DIM] = unwrap_yaw(out[..., YAW_DIM], DEFAULT_YAW_CUT)
+        return out
 
     def to_dict(self) -> dict:
-        return {"low": self.low.tolist(), "high": self.high.tolist()}
+        return {"low": self.low.tolist(), "high": self.high.tolist(), "yaw_cut": self.yaw_cut}
 
     @classmethod
     def from_dict(cls, d: dict) -> "MinMaxNormalizer":
-        return cls(d["low"], d["high"])
+        # Checkpoints from before the cut was fitted used the convention's own wrap.
+        return cls(d["low"], d["high"], yaw_cut=d.get("yaw_cut", DEFAULT_YAW_CUT))
 
 
 # The authors' fixed action ranges (SculptDiff's dataset.py, ``_normalize_action``, the
@@ -65,7 +115,7 @@ def check_within(normalizer: MinMaxNormalizer, actions, what: str = "the data",
                  tolerance: float = 1e-9) -> None:
     """Raise ValueError naming the first action dimension whose values leave the normaliser's
     range (they would normalise outside [-1, 1], which the clipped sampler never returns)."""
-    rows = np.asarray(actions, np.float64).reshape(-1, np.shape(actions)[-1])
+    rows = normalizer.yaw_in_cut(np.asarray(actions, np.float64).reshape(-1, np.shape(actions)[-1]))
     dims = rows.shape[1]
     low, high = normalizer.low[:dims], normalizer.high[:dims]
     outside = (rows < low - tolerance) | (rows > high + tolerance)
@@ -79,7 +129,7 @@ def check_within(normalizer: MinMaxNormalizer, actions, what: str = "the data",
 
 
 def fraction_outside(normalizer: MinMaxNormalizer, actions, tolerance: float = 1e-9) -> float:
-    rows = np.asarray(actions, np.float64).reshape(-1, np.shape(actions)[-1])
+    rows = normalizer.yaw_in_cut(np.asarray(actions, np.float64).reshape(-1, np.shape(actions)[-1]))
     dims = rows.shape[1]
     outside = (rows < normalizer.low[:dims] - tolerance) | \
         (rows > normalizer.high[:dims] + tolerance)

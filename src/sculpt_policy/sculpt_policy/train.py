@@ -139,7 +139,9 @@ def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=Tr
         pcfg = resumed_config(pcfg, cfg["policy"], out_dir)
     else:
         normalizer = make_normalizer(normalizer_kind, train_demos, centre, also_check=val_demos,
-                                     log=print if rank == 0 else None)
+                                     log=print if rank == 0 else None,
+                                     rotation_deg=int(tcfg.get("rotation_deg", 180)),
+                                     yaw_cut=tcfg.get("yaw_cut", "widest_gap"))
     model = build_policy(pcfg, normalizer)
     pointbert_report = None
     if tcfg.get("pointbert") and state is None:      # on resume the saved weights win
@@ -231,17 +233,26 @@ def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=Tr
 
 
 NORMALIZERS = ("fitted", "official")
+YAW_CUTS = ("widest_gap", "convention")
 
 
-def make_normalizer(kind: str, demos, centre_xy, also_check=(), log=print) -> MinMaxNormalizer:
-    """``fitted``: min-max of every action of ``demos`` under the rotation augmentation (2 %
-    margin). ``official``: the authors' fixed ranges; every recorded grasp of ``demos`` and
-    ``also_check`` (the validation demos) must lie in them (ValueError
+def make_normalizer(kind: str, demos, centre_xy, also_check=(), log=print,
+                    rotation_deg: int = 180, yaw_cut: str = "widest_gap") -> MinMaxNormalizer:
+    """``fitted``: min-max of every action of ``demos`` under the rotations the augmentation
+    draws (2 % margin), yaw cut in the widest empty arc of those yaws (``yaw_cut: widest_gap``,
+    normalizer.py) or at the convention's -pi/2 (``convention``, checkpoints before the cut).
+    ``official``: the authors' fixed ranges (their cut, -pi/2); every recorded grasp of
+    ``demos`` and ``also_check`` (the validation demos) must lie in them (ValueError
     naming the dimension and the data's range). Rotated copies may leave them (the authors'
     own augmentation does too); how many do is logged, the sampler clips those to the range."""
-    rows = all_action_rows(demos, centre_xy)
+    if yaw_cut not in YAW_CUTS:
+        raise ValueError(f"yaw_cut must be one of {YAW_CUTS}, got {yaw_cut!r}")
+    rows = all_action_rows(demos, centre_xy, rotation_deg)
     if kind == "fitted":
-        return MinMaxNormalizer.fit(rows, margin=0.02)
+        norm = MinMaxNormalizer.fit(rows, margin=0.02, cut_yaw=yaw_cut == "widest_gap")
+        if log:
+            log(f"normalizer fitted: yaw cut at {math.degrees(norm.yaw_cut):.1f} deg")
+        return norm
     if kind != "official":
         raise ValueError(f"normalizer must be one of {NORMALIZERS}, got {kind!r}")
     normalizer = official_normalizer()

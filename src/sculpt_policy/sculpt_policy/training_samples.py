@@ -56,12 +56,20 @@ def chunk_with_stop(actions: np.ndarray, start: int, horizon: int) -> np.ndarray
     return np.column_stack([actions[idx], flags])
 
 
-def all_action_rows(demos, centre_xy) -> np.ndarray:
-    """Every action (with both stop flags) under every whole-degree rotation: for fitting
-    the normaliser to the range the augmented data covers."""
+def rotation_angles_deg(rotation_deg: int) -> np.ndarray:
+    """The whole degrees the augmentation turns by: any (180) or those in [-R, R]."""
+    if not 0 <= rotation_deg <= 180 or int(rotation_deg) != rotation_deg:
+        raise ValueError(f"rotation_deg must be a whole number in 0..180, got {rotation_deg!r}")
+    r = int(rotation_deg)
+    return np.arange(360) if r == 180 else np.arange(-r, r + 1)
+
+
+def all_action_rows(demos, centre_xy, rotation_deg: int = 180) -> np.ndarray:
+    """Every action (with both stop flags) under every rotation the augmentation draws: for
+    fitting the normaliser to the range the augmented data covers."""
     rows = []
     for d in demos:
-        for deg in range(0, 360, 5):
+        for deg in rotation_angles_deg(rotation_deg):
             r = rotate_actions(d.actions, centre_xy, math.radians(deg))
             rows.append(np.column_stack([r, -np.ones(len(r))]))
     rows = np.concatenate(rows)
@@ -82,12 +90,8 @@ class DemoDataset(torch.utils.data.Dataset):
         self.augment = augment
         last = 1 if final_state else 0          # j = K: the finished state, all stop flags
         self.index = [(i, j) for i, d in enumerate(demos) for j in range(len(d.actions) + last)]
-        if not 0 <= rotation_deg <= 180 or int(rotation_deg) != rotation_deg:
-            raise ValueError(f"rotation_deg must be a whole number in 0..180, "
-                             f"got {rotation_deg!r}")
         # Every (demo, step) has 360 draws (other points each); draw k turns it by angles[k % n].
-        self.angles = (np.arange(360) if rotation_deg == 180 else
-                       np.arange(-int(rotation_deg), int(rotation_deg) + 1))
+        self.angles = rotation_angles_deg(rotation_deg)
         self.rotations = 360 if augment else 1
         self.seed = seed
 

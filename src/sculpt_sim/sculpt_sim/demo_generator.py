@@ -96,7 +96,7 @@ def render_goals(path: Path, stage_top: float) -> None:
 
 def generate(out: Path, per_shape: int, shapes, observation: str, seed: int,
              test_fraction: float = 0.2, clay: str = DEFAULT_BACKEND,
-             render: Path | None = None) -> dict:
+             render: Path | None = None, fixed_order: bool = False) -> dict:
     rng = np.random.default_rng(seed)
     sim = SimulatedCell(seed=seed, backend=clay)
     report = {}
@@ -107,7 +107,8 @@ def generate(out: Path, per_shape: int, shapes, observation: str, seed: int,
         finals, times = [], []
         for k in tqdm(range(per_shape), desc=f"{shape} demos", unit="demo"):
             sim.reset(int(rng.integers(1 << 31)), jitter=0.002)
-            grasps = demonstration(shape, sim.cell.stage.centre, sim.cell.stage.top_z, rng)
+            grasps = demonstration(shape, sim.cell.stage.centre, sim.cell.stage.top_z, rng,
+                                   fixed_order=fixed_order)
             states, t = run_demonstration(sim, grasps, observation)
             split = "Test" if k >= per_shape - n_test else "Train"
             write_demo(out, name, split, k, states, grasps, goal)
@@ -133,6 +134,8 @@ def main(argv=None) -> None:
     parser.add_argument("--clay", choices=BACKENDS, default=DEFAULT_BACKEND,
                         help="mpm: the faithful clay; voxel: smoke tests only")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--fixed-order", action="store_true",
+                        help="every demonstration in the canonical stage order (jitter only)")
     parser.add_argument("--make-goals", action="store_true")
     parser.add_argument("--goal-candidates", type=int, default=6)
     parser.add_argument("--render", type=Path, metavar="DIR",
@@ -148,7 +151,7 @@ def main(argv=None) -> None:
     if args.out is None:
         parser.error("OUT_DIR is required unless --make-goals")
     report = generate(args.out, args.per_shape, args.shapes, args.observation, args.seed,
-                      clay=args.clay, render=args.render)
+                      clay=args.clay, render=args.render, fixed_order=args.fixed_order)
     (args.out / "expert_report.json").write_text(json.dumps(report, indent=2))
     for shape, r in report.items():
         print(f"{shape:5s} expert vs goal: CD {r['chamfer'][0]:.4f} +- {r['chamfer'][1]:.4f}  "

@@ -54,12 +54,14 @@ def canonical_plan(shape: str, centre, top: float) -> list[list[list[float]]]:
 
 
 def demonstration(shape: str, centre, top: float, rng: np.random.Generator | None,
-                  jitter: bool = True) -> np.ndarray:
-    """(K, 5) grasps of one demonstration; rng=None gives the canonical plan."""
+                  jitter: bool = True, fixed_order: bool = False) -> np.ndarray:
+    """(K, 5) grasps of one demonstration; rng=None gives the canonical plan. ``fixed_order``:
+    every stage in canonical order (jitter only), to measure what the orderings cost a policy:
+    X's shuffled diagonals start at +45 or -45 deg, and policies sample between the two."""
     stages = canonical_plan(shape, centre, top)
     grasps = []
     for k, stage in enumerate(stages):
-        shuffle = rng is not None and k in SHUFFLED.get(shape, ())
+        shuffle = rng is not None and not fixed_order and k in SHUFFLED.get(shape, ())
         order = rng.permutation(len(stage)) if shuffle else range(len(stage))
         grasps += [stage[i] for i in order]
     if FINISH.get(shape):
