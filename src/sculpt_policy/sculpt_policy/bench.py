@@ -2,8 +2,8 @@
 
     sculpt-bench-policy [--runs 30] [--reference-runs 30] [--no-service] [--no-train]
 
-- inference per answer (resample + encode state and goal + denoise), p50/p90: compact and
-  paper with DDIM at their default step counts, and in the same run the reference path
+- inference per answer (resample + encode state and goal + denoise), p50/p90: compact at its
+  default sampler (DDPM-100) and DDIM-10, paper at its DDIM-8, and in the same run the reference path
   (paper preset, 100 DDPM steps, fp32); the ratio paper-DDIM vs reference;
 - the same through the ROS service from a client process (compact);
 - training throughput (samples/s) of both presets on this CPU.
@@ -175,7 +175,10 @@ def main(argv=None) -> None:
     paper = CheckpointPredictor(paper_ckpt)
     print(f"torch {torch.__version__}, {args.threads} threads; compact weights: {compact_ckpt}")
     c = time_predictor(compact, args.runs)
-    print(f"compact  DDIM-{compact.policy.cfg.inference_steps:<3d} fp32: {stats(c)}")
+    print(f"compact  {compact.sampler_name.upper():8s} fp32: {stats(c)} (its default)")
+    if compact.sampler_name != "ddim-10":
+        fast = time_predictor(compact, args.runs, sampler="ddim", steps=10)
+        print(f"compact  DDIM-10  fp32: {stats(fast)}")
     p = time_predictor(paper, args.runs)
     print(f"paper    DDIM-{paper.policy.cfg.inference_steps:<3d} fp32: {stats(p)}")
     r = time_predictor(paper, args.reference_runs, sampler="ddpm")
