@@ -134,13 +134,14 @@ def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=Tr
     out_dir = Path(out_dir)
     state = load_training_state(out_dir) if resume else None
     normalizer_kind = tcfg.get("normalizer", "fitted")
+    rotation_deg = int(tcfg.get("rotation_deg", 180))     # training_samples.py
     if state is not None:
         normalizer = MinMaxNormalizer.from_dict(state["normalizer"])
         pcfg = resumed_config(pcfg, cfg["policy"], out_dir)
     else:
         normalizer = make_normalizer(normalizer_kind, train_demos, centre, also_check=val_demos,
                                      log=print if rank == 0 else None,
-                                     rotation_deg=int(tcfg.get("rotation_deg", 180)),
+                                     rotation_deg=rotation_deg,
                                      yaw_cut=tcfg.get("yaw_cut", "widest_gap"))
     model = build_policy(pcfg, normalizer)
     pointbert_report = None
@@ -168,7 +169,7 @@ def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=Tr
     train_set = DemoDataset(train_demos, normalizer, pcfg.horizon, pcfg.num_points, centre,
                             augment=True, seed=seed + 1000 * rank + start,
                             first_previous=pcfg.first_previous, final_state=final_state,
-                            rotation_deg=int(tcfg.get("rotation_deg", 180)))
+                            rotation_deg=rotation_deg)
     sampler = torch.utils.data.RandomSampler(train_set, replacement=True,
                                              num_samples=(steps - start) * batch)
     loader = torch.utils.data.DataLoader(train_set, batch_size=batch, sampler=sampler,
