@@ -18,7 +18,7 @@ from sculpt_policy.pointbert import (EncoderConfig, PointBERT, farthest_point_sa
 from sculpt_policy.policy import SculptDiffPolicy
 from sculpt_policy.policy_config import PolicyConfig
 from sculpt_policy.prediction import split_chunk
-from sculpt_policy.probe import GraspClassifier, yaw_off_deg
+from sculpt_policy.probe import GraspClassifier, next_grasp_error, yaw_off_deg
 from sculpt_policy.probe import main as probe_main
 from sculpt_policy.train import train
 from sculpt_policy.training_samples import (DemoDataset, chunk_with_stop, rotate_about,
@@ -287,6 +287,10 @@ def test_tiny_model_overfits_a_few_demos(tmp_path):
     assert result["X"]["goal"] == {"confusion": {"X": 2}, "follows": 1.0}
     assert result["X"]["stops_now"] == {"fresh": 0.0, "between": 0.0, "finished": 1.0}
     assert result["X"]["ends_early"] == 0.0
+    # ... and at every state on the way its next grasp is nearer the demonstrator's than half
+    # the 23 deg between the demonstrated yaws (measured 5-8 deg)
+    assert result["X"]["next_grasp"]["yaw_off_deg"] < 11, result
+    assert len(result["X"]["next_grasp"]["yaw_off_by_step"]) == len(demos[1].actions)
 
 
 def test_probe_measures_yaw_modulo_a_half_turn_and_classifies_grasps():
@@ -297,6 +301,17 @@ def test_probe_measures_yaw_modulo_a_half_turn_and_classifies_grasps():
     classify = GraspClassifier({"Line": line, "X": x})
     assert classify([0.6, 0.0, 0.13, -math.pi / 2 + 0.02, 0.031]) == "Line"   # across the wrap
     assert classify([0.61, 0.0, 0.13, -0.7, 0.038]) == "X"
+
+
+def test_next_grasp_error_takes_the_nearest_grasp_still_to_come():
+    remaining = np.array([[0.60, 0.02, 0.13, math.radians(45), 0.040],
+                          [0.62, -0.02, 0.13, math.radians(-45), 0.020]])
+    # the second pinch, 10 deg and 3 mm off, across nothing: matched to the pinch
+    yaw, xy, width = next_grasp_error([0.62, -0.017, 0.13, math.radians(-55), 0.022], remaining)
+    assert (round(yaw, 6), round(xy, 6), round(width, 6)) == (10.0, 3.0, 2.0)
+    # a squeeze at +89 deg against one at -89 deg is 2 deg off (the half-turn symmetry)
+    assert next_grasp_error([0.6, 0, 0.13, math.radians(89), 0.03],
+                            [[0.6, 0, 0.13, math.radians(-89), 0.03]])[0] == pytest.approx(2.0)
 
 
 def test_checkpoint_save_load_gives_identical_predictions(tmp_path):
@@ -350,3 +365,28 @@ def test_dataset_items_are_normalised_and_augmented():
     assert (chunk.abs() <= 1.0001).all()
     # step 0: the authors' home pose (test_training_options.py checks its values), flag -1
     assert prev[5] == -1 and prev.abs().sum() > 1
+
+
+def test_act_style_latent_reads_no_cloud_unless_configured():
+    # act_cvae_input actions (the original ACT's): z is inferred from the previous action and
+    # the demonstrated chunk only, so the KL term cannot reach the point-cloud encoder.
+    from sculpt_policy.act import ACTPolicy
+    norm = MinMaxNormalizer([0.55, -0.05, 0.11, -1.6, 0.0, -1], [0.65, 0.05, 0.15, 1.6, 0.08, 1])
+    block = torch.rand(2, 128, 3) * 0.05 + torch.tensor([0.6, 0, 0.12])
+    other = torch.rand(2, 128, 3) * 0.03 + torch.tensor([0.6, 0, 0.12])
+    acts, prev = torch.rand(2, 4, 6) * 2 - 1, torch.zeros(2, 6)
+    moved = {}
+    for reads in ("actions", "observation"):
+        torch.manual_seed(0)
+        act = ACTPolicy(PolicyConfig.from_dict({**TINY, "kind": "act", "act_dim": 32,
+                                                "act_latent": 8, "act_cvae_input": reads}),
+                        norm).eval()
+        with torch.no_grad():
+            mu = [act.style_latent(act._obs_tokens(c, c, prev), acts)[0] for c in (block, other)]
+        moved[reads] = (mu[0] - mu[1]).abs().max().item()
+    assert moved["actions"] == 0 and moved["observation"] > 1e-4, moved
+    with pytest.raises(ValueError, match="act_cvae_input"):
+        PolicyConfig.from_dict({**TINY, "act_cvae_input": "clouds"})
+    # checkpoints written before the option were trained with the clouds in the CVAE
+    from sculpt_policy.policy_config import CHECKPOINT_DEFAULTS
+    assert PolicyConfig.from_dict(dict(TINY), CHECKPOINT_DEFAULTS).act_cvae_input == "observation"

@@ -11,6 +11,7 @@ policy:
   act_heads: 4
   act_latent: 32
   act_kl_weight: 10.0
+  act_cvae_input: actions  # the original ACT's: the CVAE encoder reads no cloud latents (act.py)
   cloud_scale: 0.1
 train:
   batch_size: 64

@@ -6,6 +6,12 @@ and the previous action, each projected to d_model. Training: a transformer enco
 [cls, observation tokens, action tokens] and gives the style latent z (mean, log-variance);
 a transformer decoder with H learned queries reads [z, observation tokens] and outputs the
 chunk. Loss: L1 reconstruction + kl_weight x KL. Inference: z = 0 (deterministic).
+
+``act_cvae_input: actions`` (the original ACT's): the CVAE encoder reads [cls, previous action,
+action tokens], not the cloud latents. With ``observation`` (our first version) it read the
+state and goal latents too, so the KL term, 10x the reconstruction, reached the shared PointBERT;
+measured (docs/eval/levers.md), the goal latents of that ACT differed by 3 % of their norm
+(the diffusion policy's by 10-27 %) and every goal got the same chunk.
 """
 from __future__ import annotations
 
@@ -50,12 +56,17 @@ class ACTPolicy(nn.Module):
         out = self.decoder(self.queries.expand(obs.shape[0], -1, -1), memory)
         return self.head(out)
 
+    def style_latent(self, obs, actions_norm):
+        """(mu, logvar) of z from the CVAE encoder (training only)."""
+        b = obs.shape[0]
+        seen = obs if self.cfg.act_cvae_input == "observation" else obs[:, 2:]   # prev only
+        tokens = torch.cat([self.cls.expand(b, -1, -1), seen, self.action_proj(actions_norm)], 1)
+        h = self.cvae(tokens + self.pos[:, : tokens.shape[1]])[:, 0]
+        return self.to_latent(h).chunk(2, -1)
+
     def loss(self, state, goal, prev_norm, actions_norm, generator=None):
         obs = self._obs_tokens(state, goal, prev_norm)
-        b = obs.shape[0]
-        tokens = torch.cat([self.cls.expand(b, -1, -1), obs, self.action_proj(actions_norm)], 1)
-        h = self.cvae(tokens + self.pos[:, : tokens.shape[1]])[:, 0]
-        mu, logvar = self.to_latent(h).chunk(2, -1)
+        mu, logvar = self.style_latent(obs, actions_norm)
         eps = torch.randn(mu.shape, generator=generator, device="cpu").to(mu.device)
         z = mu + (0.5 * logvar).exp() * eps
         recon = self._decode(obs, z)

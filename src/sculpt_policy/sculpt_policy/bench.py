@@ -80,8 +80,9 @@ def train_throughput(preset: str, batch: int, steps: int = 3) -> float:
     return batch / float(np.median(times)), float(np.median(times))
 
 
-def service_latency(checkpoint: Path, runs: int) -> list[float]:
-    """policy_server in its own process, called from this one."""
+def service_latency(checkpoint: Path, runs: int) -> tuple[list[float], list[float]]:
+    """policy_server in its own process, called from this one: the round trips and the
+    server's own inference times (the response's inference_time), in seconds."""
     import rclpy
     from sculpt_msgs.srv import PredictGrasps
 
@@ -108,19 +109,20 @@ def service_latency(checkpoint: Path, runs: int) -> list[float]:
         frame = load_cell().base_frame
         req.state = arrays_to_cloud(state, frame, 1)
         req.goal = arrays_to_cloud(goal, frame, 1)
-        times = []
+        times, inference = [], []
         for i in range(runs + 1):
             req.seed = i + 1
             t0 = time.perf_counter()
             fut = client.call_async(req)
             while not fut.done():
                 rclpy.spin_once(node, timeout_sec=0.01)
+            assert fut.result().success, fut.result().message
             if i:
                 times.append(time.perf_counter() - t0)
-            assert fut.result().success, fut.result().message
+                inference.append(fut.result().inference_time)
         node.destroy_node()
         rclpy.try_shutdown()
-        return times
+        return times, inference
     finally:
         server.terminate()
         server.wait(30)
@@ -185,8 +187,9 @@ def main(argv=None) -> None:
     print(f"reference paper DDPM-100 fp32: {stats(r)}")
     print(f"paper DDIM vs reference DDPM-100: {np.median(r) / np.median(p):.1f}x faster (p50)")
     if not args.no_service:
-        s = service_latency(compact_ckpt, args.runs)
-        print(f"compact through /sculpt/predict_grasps from a client process: {stats(s)}")
+        s, inside = service_latency(compact_ckpt, args.runs)
+        print(f"compact through /sculpt/predict_grasps from a client process: {stats(s)}; "
+              f"of which the model in the server: {stats(inside)}")
     if not args.no_train:
         for preset, batch in (("compact", 64), ("paper", 8)):
             sps, step = train_throughput(preset, batch)

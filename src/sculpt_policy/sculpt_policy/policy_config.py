@@ -11,7 +11,8 @@ FIRST_PREVIOUS = ("home", "zeros")
 GOAL_ENCODERS = ("shared", "separate")
 # What a checkpoint's config.json means when it lacks a key added later: the behaviour it was
 # trained with, not today's default.
-CHECKPOINT_DEFAULTS = {"first_previous": "zeros"}
+CHECKPOINT_DEFAULTS = {"first_previous": "zeros", "act_cvae_input": "observation"}
+ACT_CVAE_INPUTS = ("actions", "observation")
 
 
 @dataclass
@@ -34,6 +35,10 @@ class PolicyConfig:
     act_heads: int = 4
     act_latent: int = 32
     act_kl_weight: float = 10.0
+    # What ACT's CVAE encoder (training only) reads besides the demonstrated chunk: "actions",
+    # the original ACT's (the previous action, its proprioception, and no camera features), or
+    # "observation" (also the state and goal latents; checkpoints before this option; act.py).
+    act_cvae_input: str = "actions"
     # The previous-action input when there is no previous grasp (the first step): "home" is
     # the authors' (their home pose, normalised, stop flag -1; conditioning.py); "zeros" is
     # what checkpoints written before this option used (mid-range, flag 0).
@@ -43,6 +48,9 @@ class PolicyConfig:
     goal_encoder: str = "shared"
 
     def __post_init__(self):
+        if self.act_cvae_input not in ACT_CVAE_INPUTS:
+            raise ValueError(f"policy config act_cvae_input must be one of {ACT_CVAE_INPUTS}, "
+                             f"got {self.act_cvae_input!r}")
         if self.goal_encoder not in GOAL_ENCODERS:
             raise ValueError(f"policy config goal_encoder must be one of {GOAL_ENCODERS}, "
                              f"got {self.goal_encoder!r}")

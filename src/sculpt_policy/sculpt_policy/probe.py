@@ -4,7 +4,8 @@ the states a demonstrator visited, in a minute instead of the hour an evaluation
     sculpt-probe-policy SPEC [SPEC ...] --data DIR [--shapes x ...] [--samples 8] [--json FILE]
 
 SPEC as policy_server and sculpt-eval take it (registry.py). Per goal shape, over the Test
-demonstrations of DIR, ``--samples`` predictions (seeds 0..) per state:
+demonstrations of DIR, ``--samples`` predictions (seeds 1..; the predictors take seed 0 as
+unseeded) per state:
 
 - ``yaw_off_deg``: at the fresh block, how far (deg, modulo the gripper's half turn) each grasp
   of the first chunk lies from the nearest yaw the Train demonstrations of that shape used.
@@ -12,6 +13,11 @@ demonstrations of DIR, ``--samples`` predictions (seeds 0..) per state:
 - ``goal``: the first grasp at the fresh block asked with each shape's goal, classified as the
   shape whose Train grasps are nearest (``grasp_features``); ``follows`` is the share classified
   as the goal asked, ``confusion[asked][classified]`` the counts.
+- ``next_grasp``: at every state before the finished one, the chunk's first grasp against the
+  nearest (``grasp_features``) of the grasps the demonstrator still had to make from there (its
+  order is a coin flip, so any of them is right): yaw off (deg, modulo the half turn), xy off
+  and width off (mm), the means over all those states and ``yaw_off_by_step`` (index j of the
+  state). X's later arm pinches at the wrong yaw show here and not in ``yaw_off_deg``.
 - ``stops_now``: how often the policy's chunk starts with the stop token (done, no grasp) at
   the fresh block (should be 0), at the states in between (the demonstrator went on) and at the
   finished shape (should be 1); ``ends_early``: how often, at a state before the finished one,
@@ -60,13 +66,22 @@ class GraspClassifier:
                                                                   axis=1)))
 
 
+def next_grasp_error(grasp, remaining) -> tuple[float, float, float]:
+    """(yaw off deg, xy off mm, width off mm) of ``grasp`` to the nearest of ``remaining``."""
+    r = np.atleast_2d(np.asarray(remaining, np.float64))
+    match = r[np.argmin(np.linalg.norm(grasp_features(r) - grasp_features(grasp), axis=1))]
+    return (float(yaw_off_deg([grasp[3]], [match[3]])[0]),
+            1e3 * float(np.linalg.norm(np.asarray(grasp[:2]) - match[:2])),
+            1e3 * abs(float(grasp[4] - match[4])))
+
+
 def goal_confusion(predictor, test, goals: dict, classify, samples: int) -> dict:
     """confusion[asked][classified]: every Test demo's fresh block, asked for each goal; its
     first grasp classified by shape."""
     confusion = {a: {c: 0 for c in goals} for a in goals}
     for d in test:
         for asked, goal in goals.items():
-            for seed in range(samples):
+            for seed in range(1, samples + 1):
                 p = predictor.predict(d.states[0], goal, None, seed=seed)
                 if len(p.grasps):
                     confusion[asked][classify(p.grasps[0])] += 1
@@ -85,25 +100,38 @@ def probe(predictor, demos, samples: int = 8) -> dict:
     out = {}
     for shape in shapes:
         off, stops, early = [], {"fresh": [], "between": [], "finished": []}, []
+        nxt, by_step, flags = [], {}, []
         for d in (d for d in test if d.shape == shape):
             last = len(d.actions)
-            for seed in range(samples):
+            for seed in range(1, samples + 1):
                 for j in range(last + 1):
                     p = predictor.predict(d.states[j], d.goal, d.actions[j - 1] if j else None,
                                           seed=seed)
                     if j == 0:
                         off.extend(yaw_off_deg(p.grasps[:, 3], grasps[shape][:, 3]))
+                    flags.extend(p.chunk[:, 5])
                     where = "fresh" if j == 0 else "finished" if j == last else "between"
                     stops[where].append(p.done and not len(p.grasps))
                     if j < last:
                         early.append(p.done and j + len(p.grasps) < last)
+                        if len(p.grasps):
+                            e = next_grasp_error(p.grasps[0], d.actions[j:])
+                            nxt.append(e)
+                            by_step.setdefault(j, []).append(e[0])
         total = sum(confusion[shape].values())
         out[shape] = {"yaw_off_deg": float(np.mean(off)) if off else None,
                       "goal": {"confusion": confusion[shape],
                                "follows": confusion[shape][shape] / total if total else None},
                       "stops_now": {k: float(np.mean(v)) if v else None
                                     for k, v in stops.items()},
-                      "ends_early": float(np.mean(early)) if early else None}
+                      "ends_early": float(np.mean(early)) if early else None,
+                      "stop_flag_unsure": float(np.mean(np.abs(flags) < 0.5)),
+                      "next_grasp": {
+                          **{k: float(v) for k, v in zip(
+                              ("yaw_off_deg", "xy_off_mm", "width_off_mm"),
+                              np.mean(nxt, axis=0) if nxt else (np.nan,) * 3)},
+                          "yaw_off_by_step": [float(np.mean(by_step[j]))
+                                              for j in sorted(by_step)]}}
     return out
 
 
@@ -115,7 +143,11 @@ def format_row(spec: str, result: dict) -> str:
     cells = [f"{s}: yaw off {deg(r['yaw_off_deg'])} deg, follows {pct(r['goal']['follows'])}, "
              f"stops now fresh/between/finished {pct(r['stops_now']['fresh'])}/"
              f"{pct(r['stops_now']['between'])}/{pct(r['stops_now']['finished'])}, "
-             f"ends early {pct(r['ends_early'])}"
+             f"ends early {pct(r['ends_early'])}, stop flags unsure "
+             f"{pct(r['stop_flag_unsure'])}\n    next grasp off: yaw "
+             f"{deg(r['next_grasp']['yaw_off_deg'])} deg, xy {r['next_grasp']['xy_off_mm']:.1f} "
+             f"mm, width {r['next_grasp']['width_off_mm']:.1f} mm; yaw by step "
+             + " ".join(f"{v:.0f}" for v in r['next_grasp']['yaw_off_by_step'])
              for s, r in result.items()]
     return f"{spec}\n  " + "\n  ".join(cells)
 
@@ -126,7 +158,7 @@ def main(argv=None) -> None:
     ap.add_argument("--data", required=True, help="demonstrations (Train and Test splits)")
     ap.add_argument("--shapes", nargs="+", help="only these shapes (e.g. for a single-goal "
                     "policy; the goal classification then tells only these apart)")
-    ap.add_argument("--samples", type=int, default=8, help="predictions per state (seeds 0..)")
+    ap.add_argument("--samples", type=int, default=8, help="predictions per state (seeds 1..)")
     ap.add_argument("--json", type=Path, help="also write the figures here")
     args = ap.parse_args(argv)
     demos = read_demos(args.data, shapes=args.shapes)
