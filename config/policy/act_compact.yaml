@@ -11,7 +11,10 @@ policy:
   act_heads: 4
   act_latent: 32
   act_kl_weight: 10.0
-  act_cvae_input: actions  # the original ACT's: the CVAE encoder reads no cloud latents (act.py)
+  # observation: the shipped ACT's (the CVAE also reads the cloud latents). actions, the original
+  # ACT's, makes its first grasps follow the goal, but closed loop it was worse on X and Line
+  # (docs/eval/levers.md); not shipped.
+  act_cvae_input: observation
   cloud_scale: 0.1
 train:
   batch_size: 64
