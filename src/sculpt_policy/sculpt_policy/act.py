@@ -10,7 +10,7 @@ chunk. Loss: L1 reconstruction + kl_weight x KL. Inference: z = 0 (deterministic
 ``act_cvae_input: actions`` (the original ACT's): the CVAE encoder reads [cls, previous action,
 action tokens], not the cloud latents. With ``observation`` (our first version) it read the
 state and goal latents too, so the KL term, 10x the reconstruction, reached the shared PointBERT;
-measured (docs/eval/levers.md), the goal latents of that ACT differed by 3 % of their norm
+measured (docs/eval/levers.md), the goal latents of that ACT differed by 3-5 % of their norm
 (the diffusion policy's by 10-27 %) and every goal got the same chunk.
 """
 from __future__ import annotations
