@@ -312,3 +312,21 @@ def test_from_official_keeps_the_release_split_and_never_collides_names(tmp_path
     assert rz_on_disk(out / "X" / "Test" / "Trajectory1", 0) == pytest.approx(20.0)
     assert dataset_main(["from-official", str(src), "--out", str(tmp_path / "o2"),
                          "--shape", "x"]) == 1          # two shapes: nothing to rename
+
+
+def test_a_second_seed_batch_adds_trajectories_beside_the_first(tmp_path):
+    from sculpt_sim.demo_generator import main as gen_main
+    common = ["--per-shape", "2", "--shapes", "line", "--observation", "truth", "--clay", "voxel"]
+    gen_main([str(tmp_path), *common, "--seed", "0"])
+    gen_main([str(tmp_path), *common, "--seed", "1", "--first-index", "2"])
+    names = sorted(p.relative_to(tmp_path / "Line").as_posix()
+                   for p in (tmp_path / "Line").glob("*/Trajectory*"))
+    assert names == ["Test/Trajectory1", "Test/Trajectory3", "Train/Trajectory0",
+                     "Train/Trajectory2"]
+    assert (tmp_path / "expert_report.json").is_file()
+    assert (tmp_path / "expert_report_2.json").is_file()
+    demos = read_demos(tmp_path)
+    assert len(demos) == 4
+    # Another seed: other start blocks, so the batch adds new demonstrations, not copies.
+    firsts = {d.states[0].tobytes() for d in demos}
+    assert len(firsts) == 4

@@ -11,6 +11,7 @@ from scipy.spatial.distance import cdist
 from sculpt_eval.evaluate import (confusion, markdown_tables, overshoot, start_block,
                                   settings_mismatch, summarise)
 from sculpt_eval.evaluate import main as evaluate_main
+from sculpt_eval.scaling import main as scaling_main
 from sculpt_msgs_py.cell_config import load_cell
 from sculpt_msgs_py.goals import load_goal
 from sculpt_policy.checkpoint import save_checkpoint
@@ -128,6 +129,19 @@ def test_small_evaluation_run_writes_tables_and_figures(tiny_setup, tmp_path):
     assert run["loop"] == {"replan_each_grasp": False, "min_grasps": 0}
     with pytest.raises(SystemExit):    # nor episodes of another loop
         evaluate_main(args + ["--replan-each-grasp"])
+    # The data-scaling table reads these outputs (two policies stand in for two dataset sizes).
+    summary = json.loads((out / "summary.json").read_text())["summary"]["x"]
+    scaling_main(["--point", f"10={out}:tiny", "--point", f"30={out}:heuristic",
+                  "--out", str(tmp_path / "scaling.md")])
+    rows = (tmp_path / "scaling.md").read_text().splitlines()
+    ten, thirty, demo = (next(r for r in rows if r.startswith(f"| {k} |"))
+                         for k in ("10", "30", "demonstrations"))
+    assert f"| {summary['tiny']['chamfer'][0]:.4f} | {summary['tiny']['emd'][0]:.4f} |" in ten
+    assert f"| {summary['heuristic']['chamfer'][0]:.4f} |" in thirty
+    assert f"| {summary['demo (expert)']['chamfer'][0]:.4f} |" in demo
+    assert (tmp_path / "scaling.png").stat().st_size > 1000
+    with pytest.raises(SystemExit):    # a policy the run does not hold: named in the error
+        scaling_main(["--point", f"10={out}:nope", "--out", str(tmp_path / "s.md")])
 
 
 def test_overshoot_confusion_and_varied_starts():

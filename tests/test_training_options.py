@@ -8,8 +8,10 @@ import pytest
 import torch
 
 from sculpt_policy.checkpoint import load_checkpoint, save_checkpoint
+from sculpt_policy.checkpoint_predictor import densest_index
 from sculpt_policy.conditioning import normalise_previous
 from sculpt_policy.demo_files import Demo, write_demo
+from sculpt_policy.models import build_policy
 from sculpt_policy.normalizer import (OFFICIAL_HIGH, OFFICIAL_LOW, MinMaxNormalizer,
                                       check_within, official_normalizer)
 from sculpt_policy.pointbert import (EncoderConfig, PointBERT, load_pointbert_checkpoint,
@@ -249,6 +251,48 @@ def test_spec_sampler_and_steps_set_the_denoising_steps_run(tmp_path):
             make_predictor(f"{path}{options}")
     with pytest.raises(ValueError, match="heuristic has no sampler"):
         make_predictor("heuristic:radial?sampler=ddim")
+
+
+def test_consensus_executes_the_chunk_in_the_densest_mode_of_k_samples(tmp_path):
+    torch.manual_seed(0)
+    path = save_checkpoint(tmp_path / "tiny", SculptDiffPolicy(PolicyConfig.from_dict(TINY),
+                                                               official_normalizer()))
+    state = np.random.default_rng(1).normal(0, 0.01, (300, 3)) + [0.63, 0.0, 0.13]
+    plain, one = make_predictor(str(path)), make_predictor(f"{path}?consensus=1")
+    np.testing.assert_array_equal(plain.predict(state, state, seed=3).chunk,
+                                  one.predict(state, state, seed=3).chunk)
+    predictor = make_predictor(f"{path}?consensus=5&steps=3")
+    batches = []
+    real_sample = predictor.policy.sample
+
+    def recording_sample(*args, **kwargs):           # the real sampler, its batch kept
+        out = real_sample(*args, **kwargs)
+        batches.append(out.clone())
+        return out
+
+    predictor.policy.sample = recording_sample
+    prediction = predictor.predict(state, state, seed=3)
+    (batch,) = batches
+    flat = batch.reshape(5, -1).numpy().astype(np.float64)
+    assert len({row.tobytes() for row in flat}) == 5      # five different samples
+    dist = np.linalg.norm(flat[:, None] - flat[None], axis=2)
+    two_nearest = np.sort(dist, axis=1)[:, 1:3].sum(axis=1)       # (5 - 1) // 2 others
+    want = predictor.policy.normalizer.denormalize(batch[int(two_nearest.argmin())].numpy()
+                                                   .astype(np.float64))
+    np.testing.assert_allclose(prediction.chunk[:, :5], want[:, :5], rtol=1e-5, atol=1e-6)
+    # Two modes of three samples and one sample between them: a mode, not the medoid.
+    modes = torch.tensor([[0.0], [0.01], [0.02], [0.5], [0.98], [0.99], [1.0]])[:, None, :]
+    assert int(torch.cdist(modes[:, 0], modes[:, 0]).sum(1).argmin()) == 3   # the medoid
+    assert densest_index(modes) in (1, 5)
+    bad = {"?consensus=0": "consensus must be a whole", "?consensus=x": "consensus must be"}
+    for options, message in bad.items():
+        with pytest.raises(ValueError, match=message):
+            make_predictor(f"{path}{options}")
+    act = dict(TINY, kind="act", act_dim=32, act_layers=1, act_heads=2, act_latent=8)
+    act_path = save_checkpoint(tmp_path / "act", build_policy(PolicyConfig.from_dict(act),
+                                                              official_normalizer()))
+    with pytest.raises(ValueError, match="consensus needs a diffusion checkpoint"):
+        make_predictor(f"{act_path}?consensus=3")
 
 
 # --- sculpt-train with both options, a few real steps -------------------------------------

@@ -21,6 +21,7 @@ setup(
             "sculpt-eval = sculpt_eval.evaluate:main",
             "sculpt-demo = sculpt_eval.cell_demo:main",
             "sculpt-soak = sculpt_eval.soak:main",
+            "sculpt-eval-scaling = sculpt_eval.scaling:main",
         ],
     },
 )

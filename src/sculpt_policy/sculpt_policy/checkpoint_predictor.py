@@ -1,7 +1,11 @@
 """A trained policy (diffusion or ACT) from a checkpoint directory, behind the Predictor
 interface of prediction.py: clouds resampled to the model's points, the previous grasp
 normalised, a chunk sampled and denormalised, split at the stop token. ``sampler``/``steps``
-override the checkpoint's config (validated here, where the train steps are known)."""
+override the checkpoint's config (validated here, where the train steps are known).
+``consensus=K`` samples K chunks in one batch and executes the one in the densest mode: least
+summed distance to its (K - 1) // 2 nearest others, in the model's normalised action space.
+Not the medoid (least distance to all others): between two modes of a multimodal expert that
+is the in-between sample (measured worse than one sample: docs/eval/levers.md)."""
 from __future__ import annotations
 
 import time
@@ -38,14 +42,34 @@ def validate_sampler(cfg, sampler, steps, where) -> tuple:
     return sampler, steps
 
 
+def validate_consensus(cfg, consensus, where) -> int:
+    if isinstance(consensus, bool) or not isinstance(consensus, int) or consensus < 1:
+        raise ValueError(f"{where}: consensus must be a whole number >= 1, got {consensus!r}")
+    if consensus > 1 and cfg.kind != "diffusion":
+        raise ValueError(f"{where}: consensus needs a diffusion checkpoint (the {cfg.kind} "
+                         f"policy decodes one chunk deterministically)")
+    return consensus
+
+
+def densest_index(chunks: torch.Tensor) -> int:
+    """The chunk of (K, H, D) with the least summed distance to its (K - 1) // 2 nearest
+    others: a member of the largest cluster."""
+    flat = chunks.reshape(chunks.shape[0], -1).float()
+    neighbours = max(1, (len(flat) - 1) // 2)
+    dist = torch.cdist(flat, flat)
+    nearest = dist.sort(dim=1).values[:, 1:neighbours + 1]        # column 0: itself
+    return int(nearest.sum(dim=1).argmin())
+
+
 class CheckpointPredictor:
     def __init__(self, checkpoint, device="cpu", sampler: str | None = None,
-                 steps: int | None = None, bf16: bool = False):
+                 steps: int | None = None, bf16: bool = False, consensus: int = 1):
         self.policy, self.meta = load_checkpoint(checkpoint, device)
         self.name = f"{self.policy.cfg.kind}:{self.policy.cfg.name}"
         self.device = torch.device(device)
         self.sampler, self.steps = validate_sampler(self.policy.cfg, sampler, steps, checkpoint)
         self.bf16 = bf16
+        self.consensus = validate_consensus(self.policy.cfg, consensus, checkpoint)
         self.num_points = self.policy.cfg.num_points
 
     @property
@@ -64,13 +88,17 @@ class CheckpointPredictor:
         t0 = time.perf_counter()
         rng = np.random.default_rng(seed if seed else None)
         gen = torch.Generator().manual_seed(int(seed) if seed else int(rng.integers(1 << 62)))
-        s = torch.from_numpy(resample(state, self.num_points, rng))[None].to(self.device)
-        g = torch.from_numpy(resample(goal, self.num_points, rng))[None].to(self.device)
+        k = self.consensus
+        s = torch.from_numpy(np.stack([resample(state, self.num_points, rng)
+                                       for _ in range(k)])).to(self.device)
+        g = torch.from_numpy(np.stack([resample(goal, self.num_points, rng)
+                                       for _ in range(k)])).to(self.device)
         prev = torch.from_numpy(self.policy.normalise_previous(previous).astype(np.float32))
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
-            out = self.policy.sample(s, g, prev[None].to(self.device), gen,
+            out = self.policy.sample(s, g, prev[None].expand(k, -1).to(self.device), gen,
                                      sampler or self.sampler, steps or self.steps)
-        chunk = self.policy.normalizer.denormalize(out[0].float().cpu().numpy().astype(np.float64))
-        chunk[:, 5] = out[0, :, 5].float().cpu().numpy()
+        best = out[densest_index(out)] if k > 1 else out[0]
+        chunk = self.policy.normalizer.denormalize(best.float().cpu().numpy().astype(np.float64))
+        chunk[:, 5] = best[:, 5].float().cpu().numpy()
         grasps, done = split_chunk(chunk)
         return Prediction(grasps, done, chunk, time.perf_counter() - t0)

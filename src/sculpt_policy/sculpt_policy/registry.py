@@ -5,6 +5,9 @@
                           a diffusion checkpoint with another sampler than its config.json's:
                           ddpm (all train steps, as the paper; steps, if given, must equal
                           them) or ddim with K steps (1 <= K <= train steps)
+  <checkpoint dir>?consensus=K
+                          K chunks sampled in one batch, the densest one executed
+                          (checkpoint_predictor.py); combines with sampler/steps
   heuristic[:radial|linear]
   vinn:<checkpoint dir>:<dataset dir>   nearest neighbours in that checkpoint's latent space
 """
@@ -14,7 +17,7 @@ from sculpt_msgs_py.cell_config import CellConfig, load_cell
 from sculpt_msgs_py.paths import model_path
 
 
-SPEC_OPTIONS = ("sampler", "steps")
+SPEC_OPTIONS = ("sampler", "steps", "consensus")
 
 
 def split_spec_options(spec: str) -> tuple[str, dict]:
@@ -31,9 +34,9 @@ def split_spec_options(spec: str) -> tuple[str, dict]:
                              f"{'=..., '.join(SPEC_OPTIONS)}=...")
         if key in options:
             raise ValueError(f"policy {spec!r}: option {key!r} given twice")
-        if key == "steps":
+        if key in ("steps", "consensus"):
             if not value.isdigit() or int(value) < 1:
-                raise ValueError(f"policy {spec!r}: steps must be a whole number >= 1, "
+                raise ValueError(f"policy {spec!r}: {key} must be a whole number >= 1, "
                                  f"got {value!r}")
             options[key] = int(value)
         else:
@@ -46,8 +49,8 @@ def make_predictor(spec: str, device: str = "cpu", cell: CellConfig | None = Non
     spec, options = split_spec_options(spec)
     kind, _, arg = spec.partition(":")
     if options and kind in ("heuristic", "vinn"):
-        raise ValueError(f"policy {spec!r}: {kind} has no sampler; sampler/steps apply to "
-                         f"diffusion checkpoints only")
+        raise ValueError(f"policy {spec!r}: {kind} has no sampler; sampler/steps/consensus "
+                         f"apply to diffusion checkpoints only")
     if kind == "heuristic":
         from .heuristic import HeuristicPolicy
         return HeuristicPolicy(arg or "radial", (cell or load_cell()).workspace)

@@ -1,7 +1,7 @@
 """Generate scripted demonstrations (and the goals) in the SculptDiff dataset layout.
 
     sculpt-gen-demos OUT_DIR [--per-shape 10] [--shapes x line cone] [--observation cameras]
-                     [--clay mpm|voxel]
+                     [--clay mpm|voxel] [--seed S] [--first-index K]
     sculpt-gen-demos --make-goals [OUT_DIR]   # rewrite config/goals/{x,line,cone}.npy (or
                                               # write them to OUT_DIR)
 
@@ -11,7 +11,8 @@ medoid (least mean Chamfer distance to the others) of ``--goal-candidates`` rand
 demonstrations from the default block, seen through the virtual cameras and fusion.
 
 The files mean what the authors' mean (sculpt_policy.demo_files: rz is the hand's rotation,
-the goal is in each trajectory), so their loader reads them too.
+the goal is in each trajectory), so their loader reads them too. A larger dataset grows in
+batches: ``--seed 1 --first-index 10`` adds Trajectory10.. to a ``--seed 0`` dataset.
 """
 from __future__ import annotations
 
@@ -96,7 +97,11 @@ def render_goals(path: Path, stage_top: float) -> None:
 
 def generate(out: Path, per_shape: int, shapes, observation: str, seed: int,
              test_fraction: float = 0.2, clay: str = DEFAULT_BACKEND,
-             render: Path | None = None, fixed_order: bool = False) -> dict:
+             render: Path | None = None, fixed_order: bool = False,
+             first_index: int = 0) -> dict:
+    """``per_shape`` demonstrations of each shape, the last ``test_fraction`` of them in Test.
+    They are numbered from ``first_index``: batches drawn with other seeds can be added to one
+    dataset (Trajectory10.. beside 0..9), each batch split 80/20 on its own."""
     rng = np.random.default_rng(seed)
     sim = SimulatedCell(seed=seed, backend=clay)
     report = {}
@@ -111,7 +116,7 @@ def generate(out: Path, per_shape: int, shapes, observation: str, seed: int,
                                    fixed_order=fixed_order)
             states, t = run_demonstration(sim, grasps, observation)
             split = "Test" if k >= per_shape - n_test else "Train"
-            write_demo(out, name, split, k, states, grasps, goal)
+            write_demo(out, name, split, first_index + k, states, grasps, goal)
             if render is not None and k == 0:
                 render.mkdir(parents=True, exist_ok=True)
                 render_demo(render / f"expert_{shape}.png", states, grasps, goal,
@@ -134,6 +139,9 @@ def main(argv=None) -> None:
     parser.add_argument("--clay", choices=BACKENDS, default=DEFAULT_BACKEND,
                         help="mpm: the faithful clay; voxel: smoke tests only")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--first-index", type=int, default=0, metavar="K",
+                        help="number the trajectories from K, to add a batch (another --seed) "
+                             "to an existing dataset; its report is expert_report_K.json")
     parser.add_argument("--fixed-order", action="store_true",
                         help="every demonstration in the canonical stage order (jitter only)")
     parser.add_argument("--make-goals", action="store_true")
@@ -151,8 +159,10 @@ def main(argv=None) -> None:
     if args.out is None:
         parser.error("OUT_DIR is required unless --make-goals")
     report = generate(args.out, args.per_shape, args.shapes, args.observation, args.seed,
-                      clay=args.clay, render=args.render, fixed_order=args.fixed_order)
-    (args.out / "expert_report.json").write_text(json.dumps(report, indent=2))
+                      clay=args.clay, render=args.render, fixed_order=args.fixed_order,
+                      first_index=args.first_index)
+    name = f"expert_report_{args.first_index}.json" if args.first_index else "expert_report.json"
+    (args.out / name).write_text(json.dumps(report, indent=2))
     for shape, r in report.items():
         print(f"{shape:5s} expert vs goal: CD {r['chamfer'][0]:.4f} +- {r['chamfer'][1]:.4f}  "
               f"EMD {r['emd'][0]:.4f} +- {r['emd'][1]:.4f}  Hausdorff {r['hausdorff'][0]:.4f} "
