@@ -262,7 +262,7 @@ def test_stop_during_descent_stops_the_hand(cell):
     settle = {thr: s.settle_time(t_stop, thr) for thr in (0.01, 0.005, 0.002)}
     z = fingers(cell)[0][2]
     print(f"\nstop at {before:.3f} m/s: hand below 10/5/2 mm/s after "
-          + "/".join(f"{v:.3f}" for v in settle.values())
+          + "/".join("never" if v is None else f"{v:.3f}" for v in settle.values())
           + f" s (robot time); stopped at z={z:.3f} m")
     assert before > 0.05
     assert settle[0.01] is not None and settle[0.01] <= 0.3
