@@ -84,7 +84,7 @@ def scaling_png(points: dict[int, dict], path: Path) -> None:
     ns = sorted(points)
     demo = points[ns[0]]["demo"]
     fig, ax = plt.subplots(figsize=(4.8, 3.4))
-    for k, shape in enumerate(s for s in SHAPE_DIRS if s in points[ns[0]]["summary"]):
+    for shape in (s for s in SHAPE_DIRS if s in points[ns[0]]["summary"]):
         have = [n for n in ns if shape in points[n]["summary"]]
         mean = [points[n]["summary"][shape]["chamfer"][0] * 1000 for n in have]
         std = [points[n]["summary"][shape]["chamfer"][1] * 1000 for n in have]

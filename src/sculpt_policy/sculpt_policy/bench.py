@@ -3,8 +3,9 @@
     sculpt-bench-policy [--runs 30] [--reference-runs 30] [--no-service] [--no-train]
 
 - inference per answer (resample + encode state and goal + denoise), p50/p90: compact at its
-  default sampler (DDPM-100), DDIM-10 and consensus=8 (8 chunks in one batch), paper at its DDIM-8, and in the same run the reference path
-  (paper preset, 100 DDPM steps, fp32); the ratio paper-DDIM vs reference;
+  default sampler (DDPM-100), DDIM-10 and consensus=8 (8 chunks in one batch), paper at its
+  DDIM-8, and in the same run the reference path (paper preset, 100 DDPM steps, fp32); the
+  ratio paper-DDIM vs reference;
 - the same through the ROS service from a client process (compact);
 - training throughput (samples/s) of both presets on this CPU.
 Weights: models/compact if present, else random (timing does not depend on them).
