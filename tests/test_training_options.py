@@ -2,6 +2,7 @@
 fixed normaliser, the authors' first-step previous action, and the per-policy sampler."""
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,10 +20,12 @@ from sculpt_policy.pointbert import (EncoderConfig, PointBERT, load_pointbert_ch
 from sculpt_policy.policy import SculptDiffPolicy
 from sculpt_policy.policy_config import PolicyConfig
 from sculpt_policy.registry import make_predictor, split_spec_options
+from sculpt_policy.train import load_config
 from sculpt_policy.train import main as train_main
 from sculpt_policy.train import make_normalizer
 from sculpt_policy.training_samples import DemoDataset
 
+REPO = Path(__file__).resolve().parents[1]
 TINY = {"name": "tiny", "num_points": 128, "horizon": 4,
         "encoder": {"num_group": 8, "group_size": 16, "encoder_dims": 32,
                     "pointnet_dims": [16, 32, 32], "trans_dim": 32, "depth": 2,
@@ -293,6 +296,31 @@ def test_consensus_executes_the_chunk_in_the_densest_mode_of_k_samples(tmp_path)
                                                               official_normalizer()))
     with pytest.raises(ValueError, match="consensus needs a diffusion checkpoint"):
         make_predictor(f"{act_path}?consensus=3")
+    with pytest.raises(ValueError, match="consensus=3 needs kind diffusion"):
+        PolicyConfig.from_dict(dict(act, consensus=3))
+
+
+def test_consensus_is_the_checkpoints_default_and_a_spec_overrides_it(tmp_path):
+    """config.json's consensus is what a plain spec runs; a checkpoint written before the
+    option (no key) runs one sample; ?consensus=K overrides either."""
+    torch.manual_seed(0)
+    path = save_checkpoint(tmp_path / "tiny", SculptDiffPolicy(
+        PolicyConfig.from_dict(dict(TINY, consensus=4)), official_normalizer()))
+    assert json.loads((path / "config.json").read_text())["policy"]["consensus"] == 4
+    assert make_predictor(str(path)).consensus == 4
+    assert make_predictor(f"{path}?consensus=1").consensus == 1
+    saved = json.loads((path / "config.json").read_text())
+    del saved["policy"]["consensus"]
+    (path / "config.json").write_text(json.dumps(saved))
+    assert make_predictor(str(path)).consensus == 1
+    assert make_predictor(f"{path}?consensus=6").consensus == 6
+    for bad in (0, -2, 2.5, True):
+        with pytest.raises(ValueError, match="consensus must be a whole number"):
+            PolicyConfig.from_dict(dict(TINY, consensus=bad))
+    # The shipped multi-goal checkpoint runs what sculpt-train writes from compact.yaml.
+    shipped = load_config("policy/compact.yaml")["policy"]["consensus"]
+    assert shipped == 8
+    assert make_predictor("models/compact").consensus == shipped
 
 
 # --- sculpt-train with both options, a few real steps -------------------------------------
@@ -355,7 +383,7 @@ def test_policy_server_serves_one_checkpoint_with_two_samplers(launch, ros_clien
     server = launch(node_command(
         "policy_server", params=REPO / "config" / "policy_server.yaml",
         ros_args=["-p", f"policies:=['fast={path}?sampler=ddim&steps=2', "
-                        f"'paper={path}?sampler=ddpm']", "-p", "default_policy:=fast"]))
+                        f"'paper={path}?sampler=ddpm&consensus=3']", "-p", "default_policy:=fast"]))
     client = ros_client.service(PredictGrasps, "/sculpt/predict_grasps", timeout=120)
     cloud = np.random.default_rng(0).normal(0, 0.02, (1024, 3)) + [0.6, 0.0, 0.12]
     for name in ("fast", "paper"):
@@ -364,7 +392,7 @@ def test_policy_server_serves_one_checkpoint_with_two_samplers(launch, ros_clien
         req.goal = arrays_to_cloud(cloud, "panda_link0", 1)
         resp = ros_client.call(client, req)
         assert resp.success, resp.message
-    assert "'fast': 'ddim-2', 'paper': 'ddpm-20'" in server.output()
+    assert "'fast': 'ddim-2', 'paper': 'ddpm-20 consensus 3'" in server.output()
     bad = launch(node_command(
         "policy_server", params=REPO / "config" / "policy_server.yaml",
         ros_args=["-p", f"policies:=['tiny={path}?sampler=euler']",

@@ -14,6 +14,10 @@ policy:
   # initial noise more than the goal (docs/eval/levers.md); ?sampler=ddim&steps=10 is 3x faster.
   sampler: ddpm
   inference_steps: 10     # for sampler ddim only
+  # 8 chunks sampled in one batch, the one in the densest mode executed: X's demonstrations
+  # start at +45 or -45 deg and one sample may pick between them (docs/eval/levers.md, stop 23:
+  # X 0.0110 instead of 0.0149 over 10 runs, at 2x the inference time). ?consensus=1: one sample.
+  consensus: 8
   cloud_scale: 0.1
 train:
   batch_size: 64

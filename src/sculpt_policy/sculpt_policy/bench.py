@@ -3,9 +3,9 @@
     sculpt-bench-policy [--runs 30] [--reference-runs 30] [--no-service] [--no-train]
 
 - inference per answer (resample + encode state and goal + denoise), p50/p90: compact at its
-  default sampler (DDPM-100), DDIM-10 and consensus=8 (8 chunks in one batch), paper at its
-  DDIM-8, and in the same run the reference path (paper preset, 100 DDPM steps, fp32); the
-  ratio paper-DDIM vs reference;
+  default (DDPM-100, consensus=8: 8 chunks in one batch), one sample and DDIM-10, paper at
+  its DDIM-8, and in the same run the reference path (paper preset, 100 DDPM steps, fp32);
+  the ratio paper-DDIM vs reference;
 - the same through the ROS service from a client process (compact);
 - training throughput (samples/s) of both presets on this CPU.
 Weights: models/compact if present, else random (timing does not depend on them).
@@ -182,9 +182,11 @@ def main(argv=None) -> None:
     if compact.sampler_name != "ddim-10":
         fast = time_predictor(compact, args.runs, sampler="ddim", steps=10)
         print(f"compact  DDIM-10  fp32: {stats(fast)}")
-    consensus = time_predictor(CheckpointPredictor(compact_ckpt, consensus=8), args.runs)
-    print(f"compact  {compact.sampler_name.upper():8s} consensus=8: {stats(consensus)}; "
-          f"{np.median(consensus) / np.median(c):.1f}x one sample (p50)")
+    if compact.consensus > 1:      # the shipped default: K chunks in one batch
+        one = time_predictor(CheckpointPredictor(compact_ckpt, consensus=1), args.runs)
+        print(f"compact  {compact.sampler_name.upper():8s} one sample (consensus=1): "
+              f"{stats(one)}; the default consensus={compact.consensus} costs "
+              f"{np.median(c) / np.median(one):.1f}x one sample (p50)")
     p = time_predictor(paper, args.runs)
     print(f"paper    DDIM-{paper.policy.cfg.inference_steps:<3d} fp32: {stats(p)}")
     r = time_predictor(paper, args.reference_runs, sampler="ddpm")

@@ -2,7 +2,7 @@
 interface of prediction.py: clouds resampled to the model's points, the previous grasp
 normalised, a chunk sampled and denormalised, split at the stop token. ``sampler``/``steps``
 override the checkpoint's config (validated here, where the train steps are known).
-``consensus=K`` samples K chunks in one batch and executes the one in the densest mode: least
+``consensus=K`` (default: the config's ``consensus``) samples K chunks in one batch and executes the one in the densest mode: least
 summed distance to its (K - 1) // 2 nearest others, in the model's normalised action space.
 Not the medoid (least distance to all others): between two modes of a multimodal expert that
 is the in-between sample (measured worse than one sample: docs/eval/levers.md)."""
@@ -63,13 +63,15 @@ def densest_index(chunks: torch.Tensor) -> int:
 
 class CheckpointPredictor:
     def __init__(self, checkpoint, device="cpu", sampler: str | None = None,
-                 steps: int | None = None, bf16: bool = False, consensus: int = 1):
+                 steps: int | None = None, bf16: bool = False, consensus: int | None = None):
         self.policy, self.meta = load_checkpoint(checkpoint, device)
         self.name = f"{self.policy.cfg.kind}:{self.policy.cfg.name}"
         self.device = torch.device(device)
         self.sampler, self.steps = validate_sampler(self.policy.cfg, sampler, steps, checkpoint)
         self.bf16 = bf16
-        self.consensus = validate_consensus(self.policy.cfg, consensus, checkpoint)
+        self.consensus = validate_consensus(
+            self.policy.cfg, self.policy.cfg.consensus if consensus is None else consensus,
+            checkpoint)
         self.num_points = self.policy.cfg.num_points
 
     @property

@@ -28,6 +28,10 @@ class PolicyConfig:
     train_steps: int = 100
     sampler: str = "ddim"
     inference_steps: int = 8
+    # Chunks sampled per prediction, the one in the densest mode executed (diffusion only;
+    # checkpoint_predictor.py). 1 is the paper's one sample and what checkpoints written
+    # before this option do; compact.yaml ships 8 (docs/eval/levers.md, stop 23).
+    consensus: int = 1
     cloud_scale: float = 0.1
     kind: str = "diffusion"          # diffusion | act (the ACT baseline, sculpt_policy.act)
     act_dim: int = 128
@@ -48,6 +52,13 @@ class PolicyConfig:
     goal_encoder: str = "shared"
 
     def __post_init__(self):
+        if isinstance(self.consensus, bool) or not isinstance(self.consensus, int) \
+                or self.consensus < 1:
+            raise ValueError(f"policy config consensus must be a whole number >= 1, got "
+                             f"{self.consensus!r}")
+        if self.consensus > 1 and self.kind != "diffusion":
+            raise ValueError(f"policy config consensus={self.consensus} needs kind diffusion "
+                             f"(the {self.kind} policy decodes one chunk deterministically)")
         if self.act_cvae_input not in ACT_CVAE_INPUTS:
             raise ValueError(f"policy config act_cvae_input must be one of {ACT_CVAE_INPUTS}, "
                              f"got {self.act_cvae_input!r}")

@@ -7,7 +7,8 @@
                           them) or ddim with K steps (1 <= K <= train steps)
   <checkpoint dir>?consensus=K
                           K chunks sampled in one batch, the densest one executed
-                          (checkpoint_predictor.py); combines with sampler/steps
+                          (checkpoint_predictor.py; default: config.json's
+                          policy.consensus); combines with sampler/steps
   heuristic[:radial|linear]
   vinn:<checkpoint dir>:<dataset dir>   nearest neighbours in that checkpoint's latent space
 """

@@ -122,8 +122,8 @@ class PolicyServer(Node):
                             callback_group=MutuallyExclusiveCallbackGroup())
         attach_diagnostics(self, self.diagnostics, diagnostics_period)
         points = {n: self.policy_points(n) or "all" for n in self.predictors}
-        samplers = {n: p.sampler_name for n, p in self.predictors.items()
-                    if hasattr(p, "sampler_name")}
+        samplers = {n: p.sampler_name + (f" consensus {p.consensus}" if p.consensus > 1 else "")
+                    for n, p in self.predictors.items() if hasattr(p, "sampler_name")}
         self.get_logger().info(f"serving {sorted(self.predictors)} (default {self.default}) "
                                f"on {service}; points sampled per cloud: {points}; "
                                f"samplers: {samplers}")
