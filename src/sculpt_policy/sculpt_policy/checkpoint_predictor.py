@@ -2,8 +2,9 @@
 interface of prediction.py: clouds resampled to the model's points, the previous grasp
 normalised, a chunk sampled and denormalised, split at the stop token. ``sampler``/``steps``
 override the checkpoint's config (validated here, where the train steps are known).
-``consensus=K`` (default: the config's ``consensus``) samples K chunks in one batch and executes the one in the densest mode: least
-summed distance to its (K - 1) // 2 nearest others, in the model's normalised action space.
+``consensus=K`` (default: the config's ``consensus``, validated with the config) samples K
+chunks in one batch and executes the one in the densest mode: least summed distance to its
+(K - 1) // 2 nearest others, in the model's normalised action space.
 Not the medoid (least distance to all others): between two modes of a multimodal expert that
 is the in-between sample (measured worse than one sample: docs/eval/levers.md)."""
 from __future__ import annotations
@@ -69,9 +70,8 @@ class CheckpointPredictor:
         self.device = torch.device(device)
         self.sampler, self.steps = validate_sampler(self.policy.cfg, sampler, steps, checkpoint)
         self.bf16 = bf16
-        self.consensus = validate_consensus(
-            self.policy.cfg, self.policy.cfg.consensus if consensus is None else consensus,
-            checkpoint)
+        self.consensus = self.policy.cfg.consensus if consensus is None else \
+            validate_consensus(self.policy.cfg, consensus, checkpoint)
         self.num_points = self.policy.cfg.num_points
 
     @property
