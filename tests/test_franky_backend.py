@@ -33,7 +33,7 @@ BLOCK = ("block", (0.45, -0.30, 0.06), (0.03, 0.03, 0.06))     # a rigid "clay",
 SPEED_TOLERANCE = 1.15
 # Wall seconds per simulated second: slack for the Python 1 kHz loop on 2 shared cores (starved,
 # it skips packets and franky's planner can fail, "Motion planner failed with error code -111").
-SLOWDOWN = float(os.environ.get("FRANKY_SIM_SLOWDOWN", "1.5"))
+SLOWDOWN = float(os.environ.get("FRANKY_SIM_SLOWDOWN", "2.0"))
 
 
 def wrap(a):

@@ -24,7 +24,7 @@ from sculpt_msgs_py.conventions import wrap_yaw  # noqa: E402
 from sculpt_msgs_py.grasp import vector_to_grasp  # noqa: E402
 
 pytestmark = pytest.mark.ros
-SLOWDOWN = float(os.environ.get("FRANKY_SIM_SLOWDOWN", "1.5"))
+SLOWDOWN = float(os.environ.get("FRANKY_SIM_SLOWDOWN", "2.0"))
 CELL = load_cell()
 MAX_SPEED = CELL.workspace.max_speed
 YAWS_DEG = (-80, -30, 0, 30, 60, 89)
