@@ -9,7 +9,6 @@ uses the MuJoCo bodies, after the arm has come to rest.
 from __future__ import annotations
 
 import math
-import os
 import threading
 import time
 from pathlib import Path
@@ -20,7 +19,7 @@ import pytest
 pytest.importorskip("franky", reason="needs franky-control")
 pytest.importorskip("franky_sim", reason="needs franky-sim")
 
-from helpers.franky_sim import FrankySim, HandSpeedSampler, fingers  # noqa: E402
+from helpers.franky_sim import SLOWDOWN, FrankySim, HandSpeedSampler, fingers  # noqa: E402
 from sculpt_robot.franky_backend import BackendError, FrankyBackend, per_axis_speed  # noqa: E402
 
 MAX_SPEED = 0.10                    # the cell's (config/cell.yaml workspace.max_speed)
@@ -31,9 +30,6 @@ Z_FLOOR = 0.11
 SAFE = (0.60, 0.0, 0.30, 0.0)       # above the stage, clear of everything
 BLOCK = ("block", (0.45, -0.30, 0.06), (0.03, 0.03, 0.06))     # a rigid "clay", top z=0.12
 SPEED_TOLERANCE = 1.15
-# Wall seconds per simulated second: slack for the Python 1 kHz loop on 2 shared cores (starved,
-# it skips packets and franky's planner can fail, "Motion planner failed with error code -111").
-SLOWDOWN = float(os.environ.get("FRANKY_SIM_SLOWDOWN", "2.0"))
 
 
 def wrap(a):

@@ -4,7 +4,6 @@ goals over ROS. What the fingers did is read from the simulator's bodies, not fr
 from __future__ import annotations
 
 import math
-import os
 import threading
 import time
 
@@ -17,14 +16,13 @@ pytest.importorskip("franky_sim", reason="needs franky-sim")
 from sculpt_msgs.action import ExecuteGrasp  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
-from helpers.franky_sim import FrankySim, HandSpeedSampler, fingers  # noqa: E402
+from helpers.franky_sim import SLOWDOWN, FrankySim, HandSpeedSampler, fingers  # noqa: E402
 from ros_harness import REPO, node_command  # noqa: E402
 from sculpt_msgs_py.cell_config import load_cell  # noqa: E402
 from sculpt_msgs_py.conventions import wrap_yaw  # noqa: E402
 from sculpt_msgs_py.grasp import vector_to_grasp  # noqa: E402
 
 pytestmark = pytest.mark.ros
-SLOWDOWN = float(os.environ.get("FRANKY_SIM_SLOWDOWN", "2.0"))
 CELL = load_cell()
 MAX_SPEED = CELL.workspace.max_speed
 YAWS_DEG = (-80, -30, 0, 30, 60, 89)

@@ -280,13 +280,12 @@ def test_session_observes_a_franka_through_the_franky_backend(tmp_path):
     ("state": fingertip pose by the cell's convention, finger width), as the node's poll does."""
     pytest.importorskip("franky", reason="needs franky-control")
     pytest.importorskip("franky_sim", reason="needs franky-sim")
-    import os
     import threading
-    from helpers.franky_sim import FrankySim
+    from helpers.franky_sim import SLOWDOWN, FrankySim
     from sculpt_robot.franky_backend import FrankyBackend
     target = (0.55, 0.05, 0.20, 0.4, 0.03)
     safe = (0.55, 0.05, 0.32, 0.4)
-    with FrankySim(realtime=float(os.environ.get("FRANKY_SIM_SLOWDOWN", "1.5"))) as sim:
+    with FrankySim(realtime=SLOWDOWN) as sim:
         backend = FrankyBackend(sim.hostname, max_speed=0.1, max_gripper_speed=0.05,
                                 max_opening=0.08, tcp_from_flange=(0.0, 0.0, 0.1034),
                                 z_floor=0.11, realtime_config="ignore", home_gripper=True)

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 import threading
 import time
 import xml.etree.ElementTree as ET
@@ -60,6 +61,12 @@ def _rotation_angle(R) -> float:
 
 def wrap_yaw(yaw: float) -> float:
     return (yaw + math.pi / 2) % math.pi - math.pi / 2
+
+
+# Wall seconds per simulated second for the tests: slack for the Python 1 kHz loop on 2 shared
+# cores (starved, it skips packets and franky's planner fails: "Motion planner failed with error
+# code -111"; seen at 1.5 in a clean-clone CI run).
+SLOWDOWN = float(os.environ.get("FRANKY_SIM_SLOWDOWN", "2.0"))
 
 
 class FrankySim:
