@@ -1,7 +1,7 @@
 """sculpt-eval: closed-loop evaluation in the simulated cell, tables like the paper's I/II.
 
     sculpt-eval --data DATA --out out/eval [--shapes x line cone] [--runs 5]
-        [--policy NAME=SPEC ...] [--max-grasps 12] [--observation cameras|truth] [--ros]
+        [--policy NAME=SPEC ...] [--max-grasps 15] [--observation cameras|truth] [--ros]
         [--clay mpm|voxel] [--starts default|varied] [--replan-each-grasp] [--min-grasps K]
 
 Each policy (spec as for policy_server: a checkpoint dir, heuristic[:mode], vinn:ckpt:data;
@@ -298,7 +298,9 @@ def main(argv=None) -> None:
     parser.add_argument("--shapes", nargs="+", default=list(SHAPE_DIRS))
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--policy", action="append", default=[], metavar="NAME=SPEC")
-    parser.add_argument("--max-grasps", type=int, default=12)
+    parser.add_argument("--max-grasps", type=int, default=15,
+                        help="sculpt_loop's default; at 12, the Cone demonstrations' length, "
+                             "every Cone episode was cut before the policy's own stop")
     parser.add_argument("--observation", choices=("cameras", "truth"), default="cameras")
     parser.add_argument("--clay", choices=BACKENDS, default=DEFAULT_BACKEND,
                         help="mpm: the faithful clay; voxel: a smoke test, not a figure")
