@@ -298,8 +298,8 @@ def main(argv=None) -> None:
     parser.add_argument("--shapes", nargs="+", default=list(SHAPE_DIRS))
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--policy", action="append", default=[], metavar="NAME=SPEC")
-    parser.add_argument("--max-grasps", type=int, default=15,
-                        help="sculpt_loop's default; at 12, the Cone demonstrations' length, "
+    parser.add_argument("--max-grasps", type=int, default=loop.LoopSettings.max_grasps,
+                        help="the loop's default (15); at 12, the Cone demonstrations' length, "
                              "every Cone episode was cut before the policy's own stop")
     parser.add_argument("--observation", choices=("cameras", "truth"), default="cameras")
     parser.add_argument("--clay", choices=BACKENDS, default=DEFAULT_BACKEND,
