@@ -89,6 +89,26 @@ def test_normalizer_round_trip_and_constant_dims():
     np.testing.assert_allclose(n2.denormalize(torch.tensor(off)).numpy()[:, 1], [1.0, 1.0])
 
 
+def test_min_position_span_widens_narrow_positions_only():
+    # Cone-like rows: x and y jitter by 1 mm about the stage axis, z varies by 2.5 cm, width by
+    # 3 cm; a constant position (z of an X data set) stays constant.
+    rows = np.array([[0.6000, 0.0000, 0.117, 0.1, 0.03, -1.0],
+                     [0.6010, 0.0010, 0.142, 1.5, 0.06, 1.0]])
+    plain = MinMaxNormalizer.fit(rows)
+    wide = MinMaxNormalizer.fit(rows, min_position_span=0.005)
+    np.testing.assert_allclose(wide.high - wide.low, [0.005, 0.005, 0.025, 1.4, 0.03, 2.0])
+    np.testing.assert_allclose(wide.mid[:2], plain.mid[:2])            # about the same middle
+    # The jitter now spans a fifth of [-1, 1], and the data still round-trips.
+    np.testing.assert_allclose(np.ptp(wide.normalize(rows)[:, :2], axis=0), [0.4, 0.4])
+    np.testing.assert_allclose(wide.denormalize(wide.normalize(rows)), rows, atol=1e-12)
+    flat = rows.copy()
+    flat[:, 2] = 0.117
+    n = MinMaxNormalizer.fit(flat, min_position_span=0.005)
+    assert n.out_scale[2] == 0.0 and n.denormalize(np.full((1, 6), 0.7))[0, 2] == 0.117
+    # Saved and loaded with its widened ranges: a checkpoint needs nothing new.
+    np.testing.assert_allclose(MinMaxNormalizer.from_dict(wide.to_dict()).span, wide.span)
+
+
 def test_yaw_cut_keeps_a_mode_at_the_wrap_in_one_piece():
     # Line's demonstrated yaws: +89.6 and -89.7 deg are one grasp (the gripper's half turn).
     line, x = np.radians([89.6, -89.7, 90.0, -89.0]), np.radians([45.0, -44.0, 46.0, -45.0])

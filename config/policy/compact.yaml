@@ -33,4 +33,8 @@ train:
   final_state: true        # also learn to stop at a finished shape (training_samples.py)
   rotation_deg: 0          # no rotation: the goals are fixed files (training_samples.py)
   yaw_cut: widest_gap      # yaw's wrap where no demonstrated yaw lies (normalizer.py)
+  # m: x, y, z ranges narrower than this widen to it (normalizer.py); 0: plain min-max.
+  # 0.005 on single-goal Cone (its x, y vary by 1 mm) was within noise in closed loop
+  # (docs/eval/levers.md, after stop 27).
+  min_position_span: 0.0
   shapes: [x, line, cone]

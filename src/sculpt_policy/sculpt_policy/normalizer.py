@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 
+POSITION_DIMS = 3                 # x, y, z lead an action row (ACTION_NAMES)
 YAW_DIM = 3                       # index of yaw in an action row (ACTION_NAMES)
 DEFAULT_YAW_CUT = -math.pi / 2     # the grasp convention's own wrap (conventions.wrap_yaw)
 
@@ -38,7 +39,9 @@ def widest_gap_cut(yaws) -> float:
 
 
 class MinMaxNormalizer:
-    def __init__(self, low, high, eps: float = 1e-6, yaw_cut: float = DEFAULT_YAW_CUT):
+    CONSTANT_SPAN = 1e-6      # a span at most this is a constant dimension
+
+    def __init__(self, low, high, eps: float = CONSTANT_SPAN, yaw_cut: float = DEFAULT_YAW_CUT):
         self.yaw_cut = float(yaw_cut)
         self.low = np.asarray(low, np.float64)
         self.high = np.asarray(high, np.float64)
@@ -51,9 +54,16 @@ class MinMaxNormalizer:
         self.out_scale = np.where(varies, self.span / 2, 0.0)
 
     @classmethod
-    def fit(cls, data, margin: float = 0.0, cut_yaw: bool = False) -> "MinMaxNormalizer":
+    def fit(cls, data, margin: float = 0.0, cut_yaw: bool = False,
+            min_position_span: float = 0.0) -> "MinMaxNormalizer":
         """Min-max of ``data`` (rows of actions) padded by ``margin`` of each span; with
-        ``cut_yaw`` (rows of >= 4 dims) yaw's cut first goes to the widest empty arc."""
+        ``cut_yaw`` (rows of >= 4 dims) yaw's cut first goes to the widest empty arc.
+
+        ``min_position_span`` (m): x, y or z ranges narrower than this, but not constant, widen
+        to it about their middle. A single-goal data set can vary by only ~1 mm in a position
+        (Cone's and Line's grasps are all on the stage axis, up to the centring jitter);
+        min-max would scale that jitter, which no cloud predicts, to the full [-1, 1], where
+        it weighs on the loss as much as yaw or width."""
         data = np.array(data, np.float64).reshape(-1, np.shape(data)[-1])
         cut = DEFAULT_YAW_CUT
         if cut_yaw and data.shape[1] > YAW_DIM:
@@ -61,7 +71,13 @@ class MinMaxNormalizer:
             data[:, YAW_DIM] = unwrap_yaw(data[:, YAW_DIM], cut)
         low, high = data.min(0), data.max(0)
         pad = (high - low) * margin
-        return cls(low - pad, high + pad, yaw_cut=cut)
+        low, high = low - pad, high + pad
+        position = np.arange(low.size) < POSITION_DIMS
+        widen = position & (high - low > cls.CONSTANT_SPAN) & (high - low < min_position_span)
+        mid = (low + high) / 2
+        low = np.where(widen, mid - min_position_span / 2, low)
+        high = np.where(widen, mid + min_position_span / 2, high)
+        return cls(low, high, yaw_cut=cut)
 
     def yaw_in_cut(self, x):
         """x with its yaw column (if it has one) as the angle in [cut, cut + pi)."""

@@ -142,7 +142,8 @@ def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=Tr
         normalizer = make_normalizer(normalizer_kind, train_demos, centre, also_check=val_demos,
                                      log=print if rank == 0 else None,
                                      rotation_deg=rotation_deg,
-                                     yaw_cut=tcfg.get("yaw_cut", "widest_gap"))
+                                     yaw_cut=tcfg.get("yaw_cut", "widest_gap"),
+                                     min_position_span=float(tcfg.get("min_position_span", 0.0)))
     model = build_policy(pcfg, normalizer)
     pointbert_report = None
     if tcfg.get("pointbert") and state is None:      # on resume the saved weights win
@@ -238,10 +239,12 @@ YAW_CUTS = ("widest_gap", "convention")
 
 
 def make_normalizer(kind: str, demos, centre_xy, also_check=(), log=print,
-                    rotation_deg: int = 180, yaw_cut: str = "widest_gap") -> MinMaxNormalizer:
+                    rotation_deg: int = 180, yaw_cut: str = "widest_gap",
+                    min_position_span: float = 0.0) -> MinMaxNormalizer:
     """``fitted``: min-max of every action of ``demos`` under the rotations the augmentation
     draws (2 % margin), yaw cut in the widest empty arc of those yaws (``yaw_cut: widest_gap``,
-    normalizer.py) or at the convention's -pi/2 (``convention``, checkpoints before the cut).
+    normalizer.py) or at the convention's -pi/2 (``convention``, checkpoints before the cut),
+    x, y, z ranges at least ``min_position_span`` (m; ``train.min_position_span``, normalizer.py).
     ``official``: the authors' fixed ranges (their cut, -pi/2); every recorded grasp of
     ``demos`` and ``also_check`` (the validation demos) must lie in them (ValueError
     naming the dimension and the data's range). Rotated copies may leave them (the authors'
@@ -250,7 +253,8 @@ def make_normalizer(kind: str, demos, centre_xy, also_check=(), log=print,
         raise ValueError(f"yaw_cut must be one of {YAW_CUTS}, got {yaw_cut!r}")
     rows = all_action_rows(demos, centre_xy, rotation_deg)
     if kind == "fitted":
-        norm = MinMaxNormalizer.fit(rows, margin=0.02, cut_yaw=yaw_cut == "widest_gap")
+        norm = MinMaxNormalizer.fit(rows, margin=0.02, cut_yaw=yaw_cut == "widest_gap",
+                                    min_position_span=min_position_span)
         if log:
             log(f"normalizer fitted: yaw cut at {math.degrees(norm.yaw_cut):.1f} deg")
         return norm
