@@ -138,7 +138,9 @@ def test_recorder_killed_bag_readable_and_repaired(launch, ros_client, tmp_path)
     procs = launch_graph(launch, ["-p", "camera_rate:=2.0"],
                          sculpt_loop=LOOP + ["-p", f"record_dir:={record}"])
     handle, feedback = start_sculpt(ros_client, "x", 8)
-    ros_client.wait_for(lambda: len(feedback) >= 2, 180, "two grasps")
+    # Feedback for grasp 3 means the state after grasp 2 was observed and recorded; at grasp 2's
+    # feedback that capture could still be under way (seen once under CI load).
+    ros_client.wait_for(lambda: len(feedback) >= 3, 180, "three grasps")
     procs["sculpt_loop"].kill()
     [episode] = list(record.iterdir())
     assert not is_finished(episode)
