@@ -1,15 +1,20 @@
 """gripper_driver with the sim backend (fake_hardware) in real processes."""
 import threading
 import time
+import uuid
 
 import pytest
+from action_msgs.msg import GoalStatus
+from rclpy.task import Future
 from sculpt_msgs.action import ExecuteGrasp
 from sculpt_msgs.srv import HardwareCommand
 from std_srvs.srv import Trigger
+from unique_identifier_msgs.msg import UUID
 
 from cell_graph import hardware_state
 from ros_harness import REPO, SMOKE_CLAY, node_command
 from sculpt_msgs_py.grasp import vector_to_grasp
+from sculpt_msgs_py.runtime import followed_handle, send_goal_followed
 
 pytestmark = pytest.mark.ros
 CONFIG = REPO / "config"
@@ -38,6 +43,31 @@ def test_phases_in_order_and_result(launch, ros_client):
     assert order == ["approach", "descend", "squeeze", "hold", "release", "retreat"]
     pose, width = hardware_state(ros_client)
     assert width == pytest.approx(0.08) and pose[2] == pytest.approx(0.425)
+
+
+def test_goal_followed_by_its_feedback_when_its_answer_is_lost(launch, ros_client):
+    """A restarted driver can accept a goal and drop its answer (not yet matched to the loop):
+    the handle built from the goal's feedback still gets the driver's real result."""
+    start_cell(launch, 0.0, ros_client)
+    client = ros_client.action(ExecuteGrasp, "/sculpt/execute_grasp", timeout=60)
+    goal = ExecuteGrasp.Goal(grasp=vector_to_grasp(GRASP), speed_scale=1.0)
+    goal_id, fed, lost = UUID(uuid=list(uuid.uuid4().bytes)), threading.Event(), []
+    client.send_goal_async(goal, feedback_callback=lambda _: fed.set(), goal_uuid=goal_id)
+    never_answered = Future()
+    handle = followed_handle(client, never_answered, goal_id, fed, 30.0,
+                             on_lost=lambda: lost.append(True))
+    assert lost and handle.accepted and handle.goal_id == goal_id
+    res = ros_client.wait_future(handle.get_result_async(), 60)
+    assert res.status == GoalStatus.STATUS_SUCCEEDED and res.result.success
+    with pytest.raises(TimeoutError, match="no answer within 0.5 s"):   # no answer, no feedback
+        followed_handle(client, Future(), UUID(uuid=list(uuid.uuid4().bytes)),
+                        threading.Event(), 0.5)
+    # Answered: the server's own handle, and nothing reported lost.
+    handle = send_goal_followed(client, goal, lambda _: None, 30.0,
+                                on_lost=lambda: lost.append(False))
+    assert handle.accepted and lost == [True]
+    res = ros_client.wait_future(handle.get_result_async(), 60)
+    assert res.result.success
 
 
 def test_out_of_limit_grasp_rejected_with_the_limit(launch, ros_client):

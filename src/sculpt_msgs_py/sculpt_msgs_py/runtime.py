@@ -4,6 +4,7 @@ from __future__ import annotations
 import sys
 import threading
 import time
+import uuid
 from typing import Callable
 
 import rclpy
@@ -81,6 +82,47 @@ def wait_until_ready(client, timeout: float) -> bool:
         return False
     time.sleep(DISCOVERY_SETTLE_S)
     return True
+
+
+def send_goal_followed(client, goal, feedback_callback, timeout: float, on_lost=None):
+    """Send an action goal and return its goal handle: the server's answer, or, when that
+    answer is lost but the goal's feedback arrives, a handle for the goal the feedback shows
+    running (``on_lost()`` is called then). A just-restarted server can accept a goal and drop
+    its response ("failed to send response") before it has matched our reader, however long
+    the client settled (DISCOVERY_SETTLE_S); feedback is a topic and still arrives. TimeoutError
+    when neither comes within ``timeout`` seconds."""
+    from unique_identifier_msgs.msg import UUID
+
+    goal_id = UUID(uuid=list(uuid.uuid4().bytes))
+    fed = threading.Event()
+
+    def on_feedback(msg):
+        fed.set()
+        feedback_callback(msg)
+
+    future = client.send_goal_async(goal, feedback_callback=on_feedback, goal_uuid=goal_id)
+    return followed_handle(client, future, goal_id, fed, timeout, on_lost)
+
+
+def followed_handle(client, future, goal_id, fed: threading.Event, timeout: float,
+                    on_lost=None):
+    """The goal handle ``future`` resolves to, or one built from ``goal_id`` once ``fed`` (the
+    goal's feedback arrived) is set while ``future`` is still pending."""
+    from rclpy.action.client import ClientGoalHandle
+
+    answered = threading.Event()
+    future.add_done_callback(lambda _: answered.set())
+    deadline = time.monotonic() + timeout
+    while not answered.wait(0.05):
+        # Feedback can be taken a moment before the answer; a second's grace keeps the real one.
+        if fed.is_set() and not answered.wait(1.0):
+            if on_lost is not None:
+                on_lost()
+            response = client._action_type.Impl.SendGoalService.Response(accepted=True)
+            return ClientGoalHandle(client, goal_id, response)
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"goal: no answer within {timeout} s")
+    return future.result()
 
 
 class BackgroundNode:

@@ -47,7 +47,7 @@ from sculpt_msgs_py.grasp import grasp_to_vector, vector_to_grasp
 from sculpt_msgs_py.point_cloud2 import (arrays_to_cloud, checked_xyz, cloud_size,
                                          cloud_to_arrays, ns_to_stamp)
 from sculpt_msgs_py.runtime import (DISCOVERY_SETTLE_S, LATCHED, make_action_client, run_node,
-                                    wait_future, wait_until_ready)
+                                    send_goal_followed, wait_future, wait_until_ready)
 from sculpt_policy.prediction import Prediction
 
 from .loop import LoopAborted, LoopSettings, Observation, sculpt
@@ -236,9 +236,14 @@ class SculptLoopNode(Node):
             raise LoopAborted("gripper driver /sculpt/execute_grasp is not available")
         goal = ExecuteGrasp.Goal(grasp=vector_to_grasp(grasp), speed_scale=1.0)
         last_sign = [time.monotonic()]
-        handle = wait(self.execute_client.send_goal_async(
-            goal, feedback_callback=lambda _: last_sign.__setitem__(0, time.monotonic())),
-            30.0, "execute_grasp goal")
+        try:
+            handle = send_goal_followed(
+                self.execute_client, goal, lambda _: last_sign.__setitem__(0, time.monotonic()),
+                30.0, on_lost=lambda: self.get_logger().warning(
+                    "execute_grasp: the driver's goal response was lost (a restarted driver "
+                    "not yet matched); following the goal by its feedback"))
+        except TimeoutError:
+            raise LoopAborted("execute_grasp goal: no answer within 30.0 s") from None
         if not handle.accepted:
             raise LoopAborted("gripper driver rejected the grasp (busy or e-stop active)")
         result = self._wait_result(handle, last_sign).result
