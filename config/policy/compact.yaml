@@ -24,7 +24,9 @@ train:
   lr: 1.0e-4
   weight_decay: 1.0e-6
   warmup_steps: 100
-  steps: 3000
+  # The shipped models/compact: at 3000 (about 1000 per shape) it failed X; the validation loss and
+  # the rollouts stop improving at ~6000 (docs/eval/levers.md, after stop 28). ~90 min on one core.
+  steps: 7500
   ema_power: 0.75
   val_every: 250
   save_every: 500
