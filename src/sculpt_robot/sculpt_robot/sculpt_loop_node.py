@@ -242,8 +242,8 @@ class SculptLoopNode(Node):
                 30.0, on_lost=lambda: self.get_logger().warning(
                     "execute_grasp: the driver's goal response was lost (a restarted driver "
                     "not yet matched); following the goal by its feedback"))
-        except TimeoutError:
-            raise LoopAborted("execute_grasp goal: no answer within 30.0 s") from None
+        except TimeoutError as exc:
+            raise LoopAborted(f"execute_grasp {exc}") from None
         if not handle.accepted:
             raise LoopAborted("gripper driver rejected the grasp (busy or e-stop active)")
         result = self._wait_result(handle, last_sign).result
