@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from sculpt_policy.checkpoint import load_checkpoint, save_checkpoint
-from sculpt_policy.checkpoint_predictor import densest_index
+from sculpt_policy.checkpoint_predictor import densest_index, densest_mode
 from sculpt_policy.conditioning import normalise_previous
 from sculpt_policy.demo_files import Demo, write_demo
 from sculpt_policy.models import build_policy
@@ -287,6 +287,24 @@ def test_consensus_executes_the_chunk_in_the_densest_mode_of_k_samples(tmp_path)
     modes = torch.tensor([[0.0], [0.01], [0.02], [0.5], [0.98], [0.99], [1.0]])[:, None, :]
     assert int(torch.cdist(modes[:, 0], modes[:, 0]).sum(1).argmin()) == 3   # the medoid
     assert densest_index(modes) in (1, 5)
+    assert sorted(densest_mode(modes).tolist()) in ([0, 1, 2], [4, 5, 6])
+    # pick=mode_mean: the mean of the densest chunk and its two nearest, same batch.
+    averaged = make_predictor(f"{path}?consensus=5&steps=3&pick=mode_mean")
+    averaged.policy.sample = recording_sample
+    prediction = averaged.predict(state, state, seed=3)
+    batch = batches[-1]
+    flat = batch.reshape(5, -1).numpy().astype(np.float64)
+    dist = np.linalg.norm(flat[:, None] - flat[None], axis=2)
+    densest = int(np.sort(dist, axis=1)[:, 1:3].sum(axis=1).argmin())
+    nearest = np.sort(dist[densest])[1:3]
+    members = [densest] + [int(j) for j in np.argsort(dist[densest])[1:3]
+                           if dist[densest, j] <= 2 * np.median(nearest)]
+    assert len(members) > 1                # so the mean is not the densest chunk itself
+    want = averaged.policy.normalizer.denormalize(batch.numpy().astype(np.float64)[members]
+                                                  .mean(axis=0))
+    np.testing.assert_allclose(prediction.chunk[:, :5], want[:, :5], rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="pick must be one of"):
+        make_predictor(f"{path}?pick=median")
     bad = {"?consensus=0": "consensus must be a whole", "?consensus=x": "consensus must be"}
     for options, message in bad.items():
         with pytest.raises(ValueError, match=message):
@@ -296,6 +314,8 @@ def test_consensus_executes_the_chunk_in_the_densest_mode_of_k_samples(tmp_path)
                                                               official_normalizer()))
     with pytest.raises(ValueError, match="consensus needs a diffusion checkpoint"):
         make_predictor(f"{act_path}?consensus=3")
+    with pytest.raises(ValueError, match="pick=mode_mean needs a diffusion checkpoint"):
+        make_predictor(f"{act_path}?pick=mode_mean")
     with pytest.raises(ValueError, match="consensus=3 needs kind diffusion"):
         PolicyConfig.from_dict(dict(act, consensus=3))
 
@@ -399,6 +419,43 @@ def test_policy_server_serves_one_checkpoint_with_two_samplers(launch, ros_clien
                   "-p", "default_policy:=tiny", "-p", "service:=/other"]), name="bad")
     assert bad.proc.wait(120) != 0
     assert "sampler must be one of" in bad.output()
+
+
+def test_sculpt_train_init_from_fine_tunes_in_the_source_checkpoints_ranges(tmp_path, capsys):
+    data = tmp_path / "demos"
+    for k, demo in enumerate(toy_demos(n=3)):
+        write_demo(data, "X", demo.split, k, demo.states, demo.actions, goal=demo.goal)
+    for k, demo in enumerate(toy_demos(n=3, seed=7, z=0.125)):     # other ranges than X's
+        write_demo(data, "Line", demo.split, k, demo.states, demo.actions, goal=demo.goal)
+    config = tmp_path / "tiny.yaml"
+    config.write_text(json.dumps({"policy": TINY, "train": {
+        "batch_size": 4, "lr": 1e-3, "weight_decay": 0.0, "steps": 3, "val_every": 3,
+        "save_every": 100, "seed": 0, "shapes": ["x", "line"]}}))
+    base = ["--config", str(config), "--data", str(data), "--device", "cpu"]
+    train_main(base + ["--out", str(tmp_path / "source")])
+    source, _ = load_checkpoint(tmp_path / "source")
+    # lr 0 on Line only: the saved weights are the source's (BatchNorm statistics move in
+    # training mode), the ranges are not refitted.
+    train_main(base + ["--out", str(tmp_path / "tuned"), "--init-from", str(tmp_path / "source"),
+                       "--set", "train.lr=0.0", "train.shapes=[line]", "policy.name=line_only",
+                       "policy.sampler=ddpm"])
+    assert f"init from {tmp_path / 'source'} (step 3)" in capsys.readouterr().out
+    tuned, meta = load_checkpoint(tmp_path / "tuned")
+    tuned_parameters = dict(tuned.named_parameters())
+    for key, value in source.named_parameters():
+        torch.testing.assert_close(tuned_parameters[key], value)
+    np.testing.assert_allclose(tuned.normalizer.low, source.normalizer.low)
+    refitted = make_normalizer("fitted", [d for d in toy_demos(n=3, seed=7, z=0.125)
+                                          if d.split == "Train"], CENTRE, log=None)
+    assert not np.allclose(refitted.low, source.normalizer.low)
+    assert meta["init_from"] == {"path": str(tmp_path / "source"), "step": 3}
+    assert tuned.cfg.name == "line_only" and tuned.cfg.sampler == "ddpm"
+    # A config whose weights would mean something else stops before training, naming it.
+    with pytest.raises(ValueError, match=r"differs from 'tiny' in horizon \(4 vs 8\)"):
+        train_main(base + ["--out", str(tmp_path / "h8"), "--init-from", str(tmp_path / "source"),
+                           "--set", "policy.horizon=8"])
+    with pytest.raises(FileNotFoundError, match="not a checkpoint directory"):
+        train_main(base + ["--out", str(tmp_path / "none"), "--init-from", str(data)])
 
 
 def test_resume_keeps_the_conditioning_a_run_was_trained_with(tmp_path):

@@ -6,7 +6,10 @@ override the checkpoint's config (validated here, where the train steps are know
 chunks in one batch and executes the one in the densest mode: least summed distance to its
 (K - 1) // 2 nearest others, in the model's normalised action space.
 Not the medoid (least distance to all others): between two modes of a multimodal expert that
-is the in-between sample (measured worse than one sample: docs/eval/levers.md)."""
+is the in-between sample (measured worse than one sample: docs/eval/levers.md).
+``pick=mode_mean`` executes the mean of that chunk and those nearest others that lie in its
+mode (densest_mode) instead: the mean stays in the mode and its sampling noise shrinks;
+``densest`` (default) executes the chunk itself."""
 from __future__ import annotations
 
 import time
@@ -19,6 +22,7 @@ from .prediction import Prediction, resample, split_chunk
 
 
 SAMPLERS = ("ddpm", "ddim")
+CONSENSUS_PICKS = ("densest", "mode_mean")
 
 
 def validate_sampler(cfg, sampler, steps, where) -> tuple:
@@ -52,19 +56,35 @@ def validate_consensus(cfg, consensus, where) -> int:
     return consensus
 
 
-def densest_index(chunks: torch.Tensor) -> int:
-    """The chunk of (K, H, D) with the least summed distance to its (K - 1) // 2 nearest
-    others: a member of the largest cluster."""
+def validate_pick(cfg, pick, where) -> str:
+    if pick not in CONSENSUS_PICKS:
+        raise ValueError(f"{where}: pick must be one of {CONSENSUS_PICKS}, got {pick!r}")
+    if pick != "densest" and cfg.kind != "diffusion":
+        raise ValueError(f"{where}: pick={pick} needs a diffusion checkpoint (consensus)")
+    return pick
+
+
+def densest_mode(chunks: torch.Tensor) -> torch.Tensor:
+    """Indices into (K, H, D): first the chunk with the least summed distance to its
+    (K - 1) // 2 nearest others (a member of the largest cluster), then those of them within
+    twice their median distance to it: a sample between two modes is not one of them."""
     flat = chunks.reshape(chunks.shape[0], -1).float()
     neighbours = max(1, (len(flat) - 1) // 2)
-    dist = torch.cdist(flat, flat)
-    nearest = dist.sort(dim=1).values[:, 1:neighbours + 1]        # column 0: itself
-    return int(nearest.sum(dim=1).argmin())
+    dist, order = torch.cdist(flat, flat).sort(dim=1)           # column 0: itself
+    best = int(dist[:, 1:neighbours + 1].sum(dim=1).argmin())
+    near = dist[best, 1:neighbours + 1]
+    keep = near <= 2 * near.median()
+    return torch.cat([order[best, :1], order[best, 1:neighbours + 1][keep]])
+
+
+def densest_index(chunks: torch.Tensor) -> int:
+    return int(densest_mode(chunks)[0])
 
 
 class CheckpointPredictor:
     def __init__(self, checkpoint, device="cpu", sampler: str | None = None,
-                 steps: int | None = None, bf16: bool = False, consensus: int | None = None):
+                 steps: int | None = None, bf16: bool = False, consensus: int | None = None,
+                 pick: str = "densest"):
         self.policy, self.meta = load_checkpoint(checkpoint, device)
         self.name = f"{self.policy.cfg.kind}:{self.policy.cfg.name}"
         self.device = torch.device(device)
@@ -72,6 +92,7 @@ class CheckpointPredictor:
         self.bf16 = bf16
         self.consensus = self.policy.cfg.consensus if consensus is None else \
             validate_consensus(self.policy.cfg, consensus, checkpoint)
+        self.pick = validate_pick(self.policy.cfg, pick, checkpoint)
         self.num_points = self.policy.cfg.num_points
 
     @property
@@ -99,7 +120,12 @@ class CheckpointPredictor:
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
             out = self.policy.sample(s, g, prev[None].expand(k, -1).to(self.device), gen,
                                      sampler or self.sampler, steps or self.steps)
-        best = out[densest_index(out)] if k > 1 else out[0]
+        if k == 1:
+            best = out[0]
+        elif self.pick == "mode_mean":
+            best = out[densest_mode(out)].mean(dim=0)
+        else:
+            best = out[densest_index(out)]
         chunk = self.policy.normalizer.denormalize(best.float().cpu().numpy().astype(np.float64))
         chunk[:, 5] = best[:, 5].float().cpu().numpy()
         grasps, done = split_chunk(chunk)

@@ -9,6 +9,8 @@
                           K chunks sampled in one batch, the densest one executed
                           (checkpoint_predictor.py; default: config.json's
                           policy.consensus); combines with sampler/steps
+  <checkpoint dir>?consensus=K&pick=mode_mean
+                          the mean of the densest chunk and its nearest others executed
   heuristic[:radial|linear]
   vinn:<checkpoint dir>:<dataset dir>   nearest neighbours in that checkpoint's latent space
 """
@@ -18,7 +20,7 @@ from sculpt_msgs_py.cell_config import CellConfig, load_cell
 from sculpt_msgs_py.paths import model_path
 
 
-SPEC_OPTIONS = ("sampler", "steps", "consensus")
+SPEC_OPTIONS = ("sampler", "steps", "consensus", "pick")
 
 
 def split_spec_options(spec: str) -> tuple[str, dict]:
@@ -50,8 +52,8 @@ def make_predictor(spec: str, device: str = "cpu", cell: CellConfig | None = Non
     spec, options = split_spec_options(spec)
     kind, _, arg = spec.partition(":")
     if options and kind in ("heuristic", "vinn"):
-        raise ValueError(f"policy {spec!r}: {kind} has no sampler; sampler/steps/consensus "
-                         f"apply to diffusion checkpoints only")
+        raise ValueError(f"policy {spec!r}: {kind} has no sampler; sampler/steps/consensus/"
+                         f"pick apply to diffusion checkpoints only")
     if kind == "heuristic":
         from .heuristic import HeuristicPolicy
         return HeuristicPolicy(arg or "radial", (cell or load_cell()).workspace)

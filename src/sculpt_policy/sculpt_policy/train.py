@@ -2,13 +2,15 @@
 
     sculpt-train --config policy/compact.yaml --data DATA_DIR --out CKPT_DIR \
         [--set train.steps=500 policy.encoder.depth=2 ...] [--resume] [--device auto|cpu|cuda]
-        [--pointbert Point-BERT.pth] [--normalizer fitted|official]
+        [--pointbert Point-BERT.pth] [--normalizer fitted|official] [--init-from CKPT]
 
 ``--pointbert``: start the encoder from Point-BERT pretrained weights (the official
 checkpoint's key names; loaded, missing and unexpected keys are printed and saved in the
 checkpoint's meta). ``--normalizer official``: the authors' fixed action ranges instead of
 ranges fitted on the data; the data must fit them (else an error naming the dimension).
-Both also as ``train.pointbert`` / ``train.normalizer`` in the config.
+Both also as ``train.pointbert`` / ``train.normalizer`` in the config. ``--init-from CKPT``
+(``train.init_from``): fine-tune, starting from another checkpoint's weights and its action
+normaliser (the ranges those weights were trained in); the policy config must match it.
 
 Multi-GPU: ``torchrun --nproc_per_node=N $(which sculpt-train) ...`` (DDP; rank 0 logs and
 saves). Writes CKPT_DIR/{model.safetensors, config.json, training_state.pt} (EMA weights are
@@ -29,10 +31,11 @@ from pathlib import Path
 import numpy as np
 import torch
 import yaml
+from safetensors.torch import load_file
 from tqdm import tqdm
 
 from sculpt_msgs_py.cell_config import load_cell
-from sculpt_msgs_py.paths import config_path
+from sculpt_msgs_py.paths import config_path, model_path
 
 from .checkpoint import load_training_state, save_checkpoint
 from .demo_files import SHAPE_DIRS, read_demos
@@ -135,9 +138,13 @@ def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=Tr
     state = load_training_state(out_dir) if resume else None
     normalizer_kind = tcfg.get("normalizer", "fitted")
     rotation_deg = int(tcfg.get("rotation_deg", 180))     # training_samples.py
-    if state is not None:
+    init_from = None
+    if state is not None:             # on resume the saved weights and ranges win
         normalizer = MinMaxNormalizer.from_dict(state["normalizer"])
         pcfg = resumed_config(pcfg, cfg["policy"], out_dir)
+    elif tcfg.get("init_from"):
+        init_from = read_init_checkpoint(tcfg["init_from"], pcfg)
+        normalizer = init_from["normalizer"]
     else:
         normalizer = make_normalizer(normalizer_kind, train_demos, centre, also_check=val_demos,
                                      log=print if rank == 0 else None,
@@ -145,6 +152,12 @@ def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=Tr
                                      yaw_cut=tcfg.get("yaw_cut", "widest_gap"),
                                      min_position_span=float(tcfg.get("min_position_span", 0.0)))
     model = build_policy(pcfg, normalizer)
+    if init_from is not None:
+        model.load_state_dict(init_from.pop("weights"))    # fp16 copies into fp32 parameters
+        init_from.pop("normalizer")
+        if rank == 0:
+            print(f"init from {init_from['path']} (step {init_from['step']}): its weights and "
+                  f"action ranges")
     pointbert_report = None
     if tcfg.get("pointbert") and state is None:      # on resume the saved weights win
         pointbert_report = init_encoder_from_pointbert(model, tcfg["pointbert"],
@@ -200,7 +213,7 @@ def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=Tr
         save_checkpoint(out_dir, ema.model, meta={
             "step": step, "loss": last_loss, "val_loss": val_loss, "config": cfg,
             "data": str(data_dir), "normalizer": normalizer_kind,
-            "pointbert": pointbert_report}, training_state={
+            "pointbert": pointbert_report, "init_from": init_from}, training_state={
             "model": model.state_dict(), "ema": ema.model.state_dict(), "ema_step": ema.step,
             "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "step": step,
             "normalizer": normalizer.to_dict()})
@@ -232,6 +245,32 @@ def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=Tr
         torch.distributed.destroy_process_group()
     return {"steps": step, "loss": last_loss, "val_loss": val_loss, "seconds": seconds,
             "samples_per_s": (step - start) * batch / max(seconds, 1e-9)}
+
+
+# Fields that change only how a policy samples, not what its weights mean.
+_SAMPLING_FIELDS = ("name", "sampler", "inference_steps", "consensus")
+
+
+def read_init_checkpoint(path, pcfg: PolicyConfig) -> dict:
+    """Weights and normaliser of checkpoint ``path`` for fine-tuning a ``pcfg`` policy.
+    Every field but the sampling ones must match: horizon or num_points would load into the
+    same tensor shapes and mean something else, so shapes alone are not checked.
+    ``path`` resolves as a policy spec does (``models/compact`` from anywhere)."""
+    path = model_path(path)
+    if not (path / "config.json").is_file():
+        raise FileNotFoundError(f"--init-from {path}: not a checkpoint directory (no config.json)")
+    doc = json.loads((path / "config.json").read_text())
+    source = PolicyConfig.from_dict(doc["policy"], missing=CHECKPOINT_DEFAULTS).to_dict()
+    wanted = pcfg.to_dict()
+    differ = sorted(k for k in set(source) | set(wanted)
+                    if k not in _SAMPLING_FIELDS and source.get(k) != wanted.get(k))
+    if differ:
+        raise ValueError(f"--init-from {path}: its policy differs from {pcfg.name!r} in "
+                         + ", ".join(f"{k} ({source.get(k)!r} vs {wanted.get(k)!r})"
+                                     for k in differ))
+    return {"path": str(path), "step": doc.get("meta", {}).get("step"),
+            "normalizer": MinMaxNormalizer.from_dict(doc["normalizer"]),
+            "weights": load_file(path / "model.safetensors")}
 
 
 NORMALIZERS = ("fitted", "official")
@@ -338,8 +377,12 @@ def main(argv=None) -> None:
     parser.add_argument("--normalizer", choices=NORMALIZERS,
                         help="action ranges: fitted on the data (default) or the authors' "
                              "fixed ones (official)")
+    parser.add_argument("--init-from", type=Path, metavar="CKPT",
+                        help="fine-tune: start from this checkpoint's weights and action ranges")
     args = parser.parse_args(argv)
     cfg = load_config(args.config, args.set)
+    if args.init_from:
+        cfg["train"]["init_from"] = str(args.init_from)
     if args.pointbert:
         cfg["train"]["pointbert"] = str(args.pointbert)
     if args.normalizer:
