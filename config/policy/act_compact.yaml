@@ -11,17 +11,19 @@ policy:
   act_heads: 4
   act_latent: 32
   act_kl_weight: 10.0
-  # observation: the shipped ACT's (the CVAE also reads the cloud latents). actions, the original
-  # ACT's, makes its first grasps follow the goal, but closed loop it was worse on X and Line
-  # (docs/eval/levers.md); not shipped.
-  act_cvae_input: observation
+  # actions, the original ACT's (the CVAE reads the demonstrated chunk and the previous action,
+  # not the clouds): trained 4500 steps its final shapes follow X and Line; observation (the
+  # CVAE also reads the cloud latents) at 7500 steps follows Line and Cone only
+  # (docs/eval/levers.md, after stop 29).
+  act_cvae_input: actions
   cloud_scale: 0.1
 train:
   batch_size: 64
   lr: 1.0e-4
   weight_decay: 1.0e-6
   warmup_steps: 100
-  steps: 1500
+  # 1500 (the earlier shipped ACT): every goal got the same final shape (docs/eval/levers.md).
+  steps: 4500
   ema_power: 0.75
   val_every: 250
   save_every: 500
