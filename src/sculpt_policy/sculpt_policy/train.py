@@ -138,13 +138,12 @@ def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=Tr
     state = load_training_state(out_dir) if resume else None
     normalizer_kind = tcfg.get("normalizer", "fitted")
     rotation_deg = int(tcfg.get("rotation_deg", 180))     # training_samples.py
-    init_from = None
+    init_from = init_weights = None
     if state is not None:             # on resume the saved weights and ranges win
         normalizer = MinMaxNormalizer.from_dict(state["normalizer"])
         pcfg = resumed_config(pcfg, cfg["policy"], out_dir)
     elif tcfg.get("init_from"):
-        init_from = read_init_checkpoint(tcfg["init_from"], pcfg)
-        normalizer = init_from["normalizer"]
+        init_from, normalizer, init_weights = read_init_checkpoint(tcfg["init_from"], pcfg)
     else:
         normalizer = make_normalizer(normalizer_kind, train_demos, centre, also_check=val_demos,
                                      log=print if rank == 0 else None,
@@ -152,9 +151,8 @@ def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=Tr
                                      yaw_cut=tcfg.get("yaw_cut", "widest_gap"),
                                      min_position_span=float(tcfg.get("min_position_span", 0.0)))
     model = build_policy(pcfg, normalizer)
-    if init_from is not None:
-        model.load_state_dict(init_from.pop("weights"))    # fp16 copies into fp32 parameters
-        init_from.pop("normalizer")
+    if init_weights is not None:
+        model.load_state_dict(init_weights)    # fp16 copies into fp32 parameters
         if rank == 0:
             print(f"init from {init_from['path']} (step {init_from['step']}): its weights and "
                   f"action ranges")
@@ -251,8 +249,9 @@ def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=Tr
 _SAMPLING_FIELDS = ("name", "sampler", "inference_steps", "consensus")
 
 
-def read_init_checkpoint(path, pcfg: PolicyConfig) -> dict:
-    """Weights and normaliser of checkpoint ``path`` for fine-tuning a ``pcfg`` policy.
+def read_init_checkpoint(path, pcfg: PolicyConfig) -> tuple[dict, MinMaxNormalizer, dict]:
+    """(meta entry {path, step}, normaliser, weights) of checkpoint ``path`` for fine-tuning a
+    ``pcfg`` policy.
     Every field but the sampling ones must match: horizon or num_points would load into the
     same tensor shapes and mean something else, so shapes alone are not checked.
     ``path`` resolves as a policy spec does (``models/compact`` from anywhere)."""
@@ -268,9 +267,8 @@ def read_init_checkpoint(path, pcfg: PolicyConfig) -> dict:
         raise ValueError(f"--init-from {path}: its policy differs from {pcfg.name!r} in "
                          + ", ".join(f"{k} ({source.get(k)!r} vs {wanted.get(k)!r})"
                                      for k in differ))
-    return {"path": str(path), "step": doc.get("meta", {}).get("step"),
-            "normalizer": MinMaxNormalizer.from_dict(doc["normalizer"]),
-            "weights": load_file(path / "model.safetensors")}
+    return ({"path": str(path), "step": doc.get("meta", {}).get("step")},
+            MinMaxNormalizer.from_dict(doc["normalizer"]), load_file(path / "model.safetensors"))
 
 
 NORMALIZERS = ("fitted", "official")
