@@ -449,6 +449,7 @@ def test_sculpt_train_init_from_fine_tunes_in_the_source_checkpoints_ranges(tmp_
                                           if d.split == "Train"], CENTRE, log=None)
     assert not np.allclose(refitted.low, source.normalizer.low)
     assert meta["init_from"] == {"path": str(tmp_path / "source"), "step": 3}
+    assert meta["normalizer"] == "init_from"
     assert tuned.cfg.name == "line_only" and tuned.cfg.sampler == "ddpm"
     # A config whose weights would mean something else stops before training, naming it.
     with pytest.raises(ValueError, match=r"differs from 'tiny' in horizon \(4 vs 8\)"):
@@ -456,6 +457,11 @@ def test_sculpt_train_init_from_fine_tunes_in_the_source_checkpoints_ranges(tmp_
                            "--set", "policy.horizon=8"])
     with pytest.raises(FileNotFoundError, match="not a checkpoint directory"):
         train_main(base + ["--out", str(tmp_path / "none"), "--init-from", str(data)])
+    # Point-BERT weights would land on the encoder being fine-tuned: refused, not silently.
+    with pytest.raises(ValueError, match="--pointbert .*: give one"):
+        train_main(base + ["--out", str(tmp_path / "pb"), "--init-from", str(tmp_path / "source"),
+                           "--pointbert", str(tmp_path / "Point-BERT.pth")])
+    assert not (tmp_path / "pb" / "config.json").exists()
 
 
 def test_resume_keeps_the_conditioning_a_run_was_trained_with(tmp_path):

@@ -10,7 +10,8 @@ checkpoint's meta). ``--normalizer official``: the authors' fixed action ranges 
 ranges fitted on the data; the data must fit them (else an error naming the dimension).
 Both also as ``train.pointbert`` / ``train.normalizer`` in the config. ``--init-from CKPT``
 (``train.init_from``): fine-tune, starting from another checkpoint's weights and its action
-normaliser (the ranges those weights were trained in); the policy config must match it.
+normaliser (the ranges those weights were trained in; the meta's ``normalizer`` says
+``init_from``); the policy config must match it, and ``--pointbert`` is refused with it.
 
 Multi-GPU: ``torchrun --nproc_per_node=N $(which sculpt-train) ...`` (DDP; rank 0 logs and
 saves). Writes CKPT_DIR/{model.safetensors, config.json, training_state.pt} (EMA weights are
@@ -143,7 +144,12 @@ def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=Tr
         normalizer = MinMaxNormalizer.from_dict(state["normalizer"])
         pcfg = resumed_config(pcfg, cfg["policy"], out_dir)
     elif tcfg.get("init_from"):
+        if tcfg.get("pointbert"):     # it would load over the weights being fine-tuned
+            raise ValueError(f"--init-from {tcfg['init_from']} and --pointbert "
+                             f"{tcfg['pointbert']}: give one (the checkpoint already has its "
+                             "encoder)")
         init_from, normalizer, init_weights = read_init_checkpoint(tcfg["init_from"], pcfg)
+        normalizer_kind = "init_from"     # the source's ranges, not refitted on this data
     else:
         normalizer = make_normalizer(normalizer_kind, train_demos, centre, also_check=val_demos,
                                      log=print if rank == 0 else None,
