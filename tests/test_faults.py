@@ -45,9 +45,10 @@ def set_parameter(ros_client, node: str, name: str, value: str):
 
 
 def test_camera_unplugged_mid_episode_aborts_naming_it(launch, ros_client):
-    # 3 s (6 periods at 2 Hz): a live camera delayed by the loaded cores is not refused.
+    # 5 s (10 periods at 2 Hz): a live camera delayed by the loaded cores is not refused (at
+    # 3 s, with a training sharing the 2 cores, all four were refused before the first grasp).
     launch_graph(launch, SLOW_ARM, cloud_fusion=["-p", "missing_camera:=refuse",
-                                                 "-p", "camera_timeout:=3.0"],
+                                                 "-p", "camera_timeout:=5.0"],
                  sculpt_loop=LOOP)
     handle, feedback = start_sculpt(ros_client, "x", 6)
     ros_client.wait_for(lambda: feedback, 120, "first grasp")
