@@ -4,18 +4,17 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 export PYTHONUNBUFFERED = 1
 
-.PHONY: setup test test-all demo bench colcon clean
+.PHONY: setup test demo bench colcon clean
 
 setup:
 	@bash tools/setup.sh
 
-# Tests share the 2 cores between node processes: OpenMP threads must not busy-wait there.
-# (Benchmarks keep the default policy: PASSIVE makes a 2-thread inference 4x slower.)
+# The whole suite, on two pytest-xdist workers (the tests wait on node processes about half
+# their time: one worker leaves a core idle). Tests share the 2 cores between node processes:
+# OpenMP threads must not busy-wait there. (Benchmarks keep the default policy: PASSIVE makes a
+# 2-thread inference 4x slower.)
 test: setup
-	OMP_WAIT_POLICY=PASSIVE $(PY) -m pytest tests -m "not slow"
-
-test-all: setup
-	OMP_WAIT_POLICY=PASSIVE $(PY) -m pytest tests
+	OMP_WAIT_POLICY=PASSIVE $(PY) -m pytest tests -n 2 --dist loadgroup
 
 demo: setup
 	$(VENV)/bin/sculpt-demo $(DEMO_ARGS)

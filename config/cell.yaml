@@ -29,7 +29,6 @@ workspace:                    # the driver rejects (never clamps) grasps outside
   max_speed: 0.10             # m/s, Cartesian
   max_gripper_speed: 0.05     # m/s, fingers
   hold_time: 1.0              # s, squeeze hold (the reference code sleeps 3 s)
-  force: 60.0                 # N, grasp force limit for real grippers
   floor_margin: 0.001         # m, the pad bottom never closer to the stage top than this
 observation_pose: [0.60, 0.0, 0.425]   # xyz of the fingertip midpoint while the cameras look
 

@@ -1,10 +1,12 @@
 # ros2 run sculpt_policy policy_server --ros-args --params-file config/policy_server.yaml
+# Every parameter, with its description and range: sculpt_policy/service.py (ServerParameters).
 # policies: "name=spec" (sculpt_policy/registry.py). A diffusion checkpoint takes its sampler
 # per policy without editing its config.json: "name=DIR?sampler=ddpm" (all train steps, the
-# paper's DDPM-100) or "name=DIR?sampler=ddim&steps=K" (1 <= K <= train steps); without
-# options, config.json's (compact: ddim-10). Unknown options, a sampler other than ddpm/ddim,
-# steps with ddpm other than the train steps, or options on a baseline stop the node with
-# the reason. E.g. ["compact=models/compact", "compact_ddpm=models/compact?sampler=ddpm"].
+# paper's DDPM-100), "name=DIR?sampler=ddim&steps=K" (1 <= K <= train steps), "&consensus=K"
+# (K chunks in one batch, the densest executed); without options, config.json's (compact:
+# DDPM-100, consensus 8). Unknown options, a sampler other than ddpm/ddim, steps with ddpm
+# other than the train steps, or options on a baseline stop the node with the reason.
+# E.g. ["compact=models/compact", "compact_fast=models/compact?sampler=ddim&steps=10"].
 policy_server:
   ros__parameters:
     policies: ["compact=models/compact", "heuristic=heuristic:radial", "heuristic_linear=heuristic:linear"]

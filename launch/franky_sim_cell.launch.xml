@@ -2,11 +2,11 @@
      franky backend) drives a simulated Franka (franky_sim: franky-sim's MuJoCo FR3 behind the
      libfranka protocol, on 127.0.0.1), while fake_hardware in follow mode keeps the simulated
      clay and cameras in step with the squeezes the driver reports on /sculpt/squeezed.
-       ros2 launch sculpt_bringup franky_sim_cell.launch.xml
+       ros2 launch sculpt_sim franky_sim_cell.launch.xml   (installed by sculpt_sim)
        bringup, launch option franky_sim_cell (the venv; runs this file)
      The same nodes against a real robot: real_cell.launch.xml. -->
 <launch>
-  <arg name="config" default="$(env SCULPT_CONFIG_DIR $(find-pkg-share sculpt_msgs_py)/config)"
+  <arg name="config" default="$(env SCULPT_CONFIG_DIR $(find-pkg-share sculpt_bringup)/config)"
        description="the cell's config folder (node parameters, cell.yaml, goals/): $SCULPT_CONFIG_DIR, else the installed one"/>
   <arg name="slowdown" default="1.5"
        description="wall seconds per simulated second (>= 1): slack for the 1 kHz loop on shared cores"/>

@@ -1,16 +1,19 @@
-<!-- The real cell: four RealSense D415s through realsense-ros 4.x and a Franka through franky.
+<!-- The real cell: four RealSense D415s through realsense-ros 4.x and a Franka through franky
+     (installed by sculpt_bringup, which pulls in no simulator).
        ros2 launch sculpt_bringup real_cell.launch.xml cam1_serial:=... cam2_serial:=... \
-           cam3_serial:=... cam4_serial:=... [robot_ip:=172.16.0.2]
+           cam3_serial:=... cam4_serial:=... [robot_ip:=172.16.0.2] [policy_server:=false]
      Each camera is realsense-ros' rs_launch.py with camera_namespace:=camN camera_name:=camN:
      clouds on /camN/camN/depth/color/points in camN_depth_optical_frame (align_depth off:
      with it on they would come in camN_color_optical_frame), as config/cell.yaml expects.
      bringup (launch option real_cell) runs the nodes of this file and prints the camera
      commands: it runs launch XML only. cameras:=false when the cameras are started elsewhere. -->
 <launch>
-  <arg name="config" default="$(env SCULPT_CONFIG_DIR $(find-pkg-share sculpt_msgs_py)/config)"
+  <arg name="config" default="$(env SCULPT_CONFIG_DIR $(find-pkg-share sculpt_bringup)/config)"
        description="the cell's config folder (node parameters, cell.yaml, goals/): $SCULPT_CONFIG_DIR, else the installed one"/>
   <arg name="robot_ip" default="172.16.0.2" description="the Franka's FCI address"/>
   <arg name="cameras" default="true" description="start the four realsense-ros cameras"/>
+  <arg name="policy_server" default="true"
+       description="start policy_server here (false: it runs on another machine of the ROS graph)"/>
   <arg name="depth_profile" default="640x480x30"
        description="D415 depth mode WIDTHxHEIGHTxFPS (config/cell.yaml camera_model must match)"/>
   <arg name="rate_warn_hz" default="20.0"
@@ -80,7 +83,8 @@
     <param name="diagnostics.rate_warn_hz" value="$(var rate_warn_hz)"/>
     <param name="diagnostics.rate_error_hz" value="$(var rate_error_hz)"/>
   </node>
-  <node pkg="sculpt_policy" exec="policy_server" name="policy_server" output="screen">
+  <node pkg="sculpt_policy" exec="policy_server" name="policy_server" output="screen"
+        if="$(var policy_server)">
     <param from="$(var config)/policy_server.yaml"/>
   </node>
   <node pkg="sculpt_robot" exec="gripper_driver" name="gripper_driver" output="screen">

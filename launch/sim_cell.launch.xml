@@ -1,9 +1,9 @@
 <!-- The simulated cell: fake_hardware (simulated clay, arm and four virtual D415s), fusion,
      policy, driver and loop, each its own process with its parameters file.
-       ros2 launch sculpt_bringup sim_cell.launch.xml      (a ROS install)
+       ros2 launch sculpt_sim sim_cell.launch.xml          (a ROS install; installed by sculpt_sim)
        bringup                                             (the venv; runs this file) -->
 <launch>
-  <arg name="config" default="$(env SCULPT_CONFIG_DIR $(find-pkg-share sculpt_msgs_py)/config)"
+  <arg name="config" default="$(env SCULPT_CONFIG_DIR $(find-pkg-share sculpt_bringup)/config)"
        description="the cell's config folder (node parameters, cell.yaml, goals/): $SCULPT_CONFIG_DIR, else the installed one"/>
   <set_env name="SCULPT_CONFIG_DIR" value="$(var config)"/>
   <!-- 5 MB clouds over shared memory (over UDP about half of them were lost at 10 Hz) -->

@@ -5,11 +5,13 @@ from pathlib import Path
 # Before torch loads OpenMP: busy-waiting OpenMP threads collapse when another process shares
 # the 2 cores (a test's torch next to node processes).
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+# The test process trains and runs tiny models beside node processes: one thread is faster.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
-from ros_harness import NodeProcess, RosClient, next_domain_id, ros_environment  # noqa: E402
+from helpers.ros_harness import NodeProcess, RosClient, next_domain_id, ros_environment  # noqa: E402
 
 
 @pytest.fixture(scope="session", autouse=True)

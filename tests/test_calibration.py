@@ -13,17 +13,19 @@ import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
-from ros_harness import node_command
-from sculpt_msgs_py.cell_config import CellConfigError, load_cell, load_extrinsics, save_extrinsics
-from sculpt_msgs_py.paths import config_path
-from sculpt_msgs_py.transforms import make_transform
-from sculpt_perception.calibration import main as calibrate
-from sculpt_perception.calibration_capture import CaptureError, CloudAverager
-from sculpt_perception.calibration_target import (TargetModel, load_target, locate_camera,
-                                                  pose_change, target_from_dict)
+from helpers.ros_harness import node_command
+from sculpt_core.cell_config import CellConfigError, load_cell, load_extrinsics, save_extrinsics
+from sculpt_core.paths import config_path
+from sculpt_core.transforms import make_transform
+from sculpt_perception_tools.calibration import main as calibrate
+from sculpt_perception_tools.calibration_capture import CaptureError, CloudAverager
+from sculpt_core.schema import ConfigError
+from sculpt_perception_tools.calibration_target import (TargetConfigError, TargetModel,
+                                                        load_target, locate_camera, pose_change,
+                                                        target_from_dict)
 from sculpt_perception.fusion import FusionConfig, crop_camera, fuse
 from sculpt_perception.virtual_camera import box_surface_samples, cameras_from_cell, stage_box
-from sculpt_policy.metrics import chamfer
+from sculpt_core.metrics import chamfer
 
 MAX_SHIFT, MAX_TURN = 0.03, math.radians(5.0)          # how far off the starting guess is
 TOLERANCE_M, TOLERANCE_RAD = 0.002, math.radians(0.3)  # what recovered means
@@ -82,12 +84,19 @@ def test_target_config_names_what_is_wrong():
     raw = yaml.safe_load(config_path("calibration_target.yaml").read_text())
     floating = {**raw, "boxes": [*raw["boxes"][:2], {**raw["boxes"][2],
                                                      "bottom_centre": [0.03, 0.02, 0.055]}]}
-    with pytest.raises(CellConfigError, match=r"boxes\[2\] must rest wholly on the top face"):
+    # Its own error type, from the validator every config of the cell uses (sculpt_core.schema).
+    with pytest.raises(TargetConfigError, match=r"boxes\[2\] must rest wholly on the top face"):
         target_from_dict(floating)
-    with pytest.raises(CellConfigError, match=r"registration\.voxels: unknown key"):
+    with pytest.raises(TargetConfigError, match=r"registration\.voxels: unknown key"):
         target_from_dict({**raw, "registration": {"voxels": 0.004}})
-    with pytest.raises(CellConfigError, match=r"boxes\[0\]\.size: must be > 0"):
+    with pytest.raises(TargetConfigError, match=r"boxes\[0\]\.size: must be > 0"):
         target_from_dict({**raw, "boxes": [{**raw["boxes"][0], "size": [0.09, 0.0, 0.03]}]})
+    with pytest.raises(TargetConfigError, match=r"boxes\[1\]\.size: expected a list of 3"):
+        target_from_dict({**raw, "boxes": [raw["boxes"][0], {**raw["boxes"][1], "size": [1]}]})
+    with pytest.raises(TargetConfigError, match=r"pose: missing"):
+        target_from_dict({k: v for k, v in raw.items() if k != "pose"})
+    assert issubclass(TargetConfigError, ConfigError) and \
+        not issubclass(TargetConfigError, CellConfigError)
 
 
 def test_target_model_is_the_visible_surface_of_the_stacked_boxes(target):

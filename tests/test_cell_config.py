@@ -6,13 +6,13 @@ import math
 import numpy as np
 import pytest
 
-from sculpt_msgs_py.cell_config import (CellConfig, CellConfigError, GraspRejected, load_cell,
+from sculpt_core.cell_config import (CellConfig, CellConfigError, GraspRejected, load_cell,
                                         load_cell_dict, load_extrinsics, save_extrinsics)
-from sculpt_msgs_py.conventions import (hand_quaternion, hand_rotation, nearest_hand_rotation,
+from sculpt_core.conventions import (hand_quaternion, hand_rotation, nearest_hand_rotation,
                                         quaternion_of_hand_rotation, wrap_yaw,
                                         yaw_from_hand_quaternion, yaw_from_hand_rotation)
-from sculpt_msgs_py.goals import goal_names, load_goal
-from sculpt_msgs_py.transforms import matrix_to_quaternion, quaternion_to_matrix
+from sculpt_core.goals import goal_names, load_goal
+from sculpt_core.transforms import matrix_to_quaternion, quaternion_to_matrix
 
 
 @pytest.fixture

@@ -13,13 +13,13 @@ from sensor_msgs.msg import PointCloud2
 from diagnostic_msgs.msg import DiagnosticArray
 from sculpt_msgs.srv import CaptureCloud
 
-from ros_harness import REPO, SMOKE_CLAY, next_domain_id, node_command, ros_environment
-from sculpt_msgs_py.cell_config import load_cell
-from sculpt_msgs_py.diagnostics import ERROR, OK, WARN
+from helpers.ros_harness import REPO, SMOKE_CLAY, next_domain_id, node_command, ros_environment
+from sculpt_core.cell_config import load_cell
+from sculpt_core.diagnostics import ERROR, OK, WARN
 from sculpt_msgs_py.diagnostics_ros import from_diagnostic_array
 from sculpt_msgs_py.point_cloud2 import cloud_to_arrays, ns_to_stamp
 from sculpt_perception.virtual_camera import box_surface_samples
-from sculpt_policy.metrics import chamfer
+from sculpt_core.metrics import chamfer
 
 pytestmark = pytest.mark.ros
 PUBLISHER = [sys.executable, str(Path(__file__).parent / "helpers" / "camera_publisher.py")]
@@ -111,7 +111,9 @@ def test_capture_with_fewer_than_min_cameras_fails_with_the_reason(launch, ros_c
     ros_client.wait_for(lambda: all(f"cloud_fusion: cam{i}" in statuses and statuses[
         f"cloud_fusion: cam{i}"].level == OK for i in (1, 2, 4)), 60, "three cameras live")
     client = ros_client.service(CaptureCloud, "/sculpt/capture")
-    resp = capture(ros_client, client, now_ns(ros_client), 1.5)
+    # Short of min_cameras the capture waits to its deadline, then names the cameras it had:
+    # 5 s, so that each live camera has sent a frame by then even on loaded cores.
+    resp = capture(ros_client, client, now_ns(ros_client), 5.0)
     assert not resp.success, resp.message
     assert "only 3 of 4 cameras" in resp.message and "missing: cam3" in resp.message
     assert "fewer than min_cameras=4" in resp.message
@@ -149,8 +151,8 @@ def test_ingest_benchmark_runs_short(tmp_path):
     """The camera-rate benchmark (sculpt-bench-ingest), short: it runs and prints its figures
     (the figures themselves are for the note, never asserted)."""
     env = ros_environment(next_domain_id(), tmp_path)
-    run = subprocess.run([sys.executable, "-m", "sculpt_perception.bench_ingest", "--rates",
-                          "15", "--duration", "4"], env=env, capture_output=True, text=True,
+    run = subprocess.run([sys.executable, "-m", "sculpt_perception_tools.bench_ingest", "--rates",
+                          "15", "--duration", "2"], env=env, capture_output=True, text=True,
                          timeout=240)
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     line = next(l for l in run.stdout.splitlines() if l.strip().startswith("15.0 Hz"))

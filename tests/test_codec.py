@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 from sensor_msgs.msg import PointCloud2, PointField
 
-from sculpt_msgs_py.conventions import wrap_yaw
+from sculpt_core.conventions import wrap_yaw
 from sculpt_msgs_py.grasp import grasp_to_vector, vector_to_grasp
 from sculpt_msgs_py.point_cloud2 import (arrays_to_cloud, check_layout, cloud_to_arrays,
                                          decode_points, ns_to_stamp, realsense_cloud,
                                          stamp_to_ns)
-from sculpt_msgs_py.realsense import optical_frame, points_topic
+from sculpt_core.realsense import optical_frame, points_topic
 
 
 def _cloud(n=100, seed=0, rgb=True):

@@ -1,6 +1,6 @@
 """`colcon build` of the workspace lays every console script out where `ros2 run` looks, installs
-config/, models/ and launch/ into share/, and an install whose sources are gone finds them
-there (the ament index) and nowhere else."""
+config/, models/ and each launch file into share/ of the package it belongs to, and an install
+whose sources are gone finds them there (the ament index) and nowhere else."""
 import json
 import os
 import re
@@ -15,22 +15,25 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 PYTHON_PACKAGES = sorted(p.name for p in (REPO / "src").iterdir() if (p / "setup.py").is_file())
-DATA_ONLY = {"sculpt_bringup"}          # launch files, no Python
+LIBRARY_ONLY = {"sculpt_core"}         # modules, no executables
 SHIPPED = {  # what each package installs from the repository root: share/<package>/<directory>
-    "sculpt_msgs_py": ["config/cell.yaml", "config/policy_server.yaml", "config/goals/x.npy",
-                       "config/policy/compact.yaml", "config/fastdds_large_data.xml"],
+    "sculpt_bringup": ["config/cell.yaml", "config/policy_server.yaml", "config/goals/x.npy",
+                       "config/policy/compact.yaml", "config/fastdds_large_data.xml",
+                       "launch/real_cell.launch.xml"],
+    "sculpt_sim": ["launch/sim_cell.launch.xml", "launch/franky_sim_cell.launch.xml"],
     "sculpt_policy": [f"models/{m}/{f}" for m in ("compact", "act_compact", "single_x")
                       for f in ("config.json", "model.safetensors")],
-    "sculpt_bringup": [f"launch/{f.name}" for f in (REPO / "launch").glob("*.launch.xml")],
 }
+NOT_SHIPPED = {"sculpt_bringup": ["launch/sim_cell.launch.xml"],      # the simulator's, not
+               "sculpt_sim": ["launch/real_cell.launch.xml", "config/cell.yaml"]}
 
 
 SIM_CELL = {"fake_hardware": "sculpt_sim", "cloud_fusion": "sculpt_perception",
             "policy_server": "sculpt_policy", "gripper_driver": "sculpt_robot",
             "sculpt_loop": "sculpt_robot"}
 FROM_INSTALL = """import json
-from sculpt_msgs_py import paths
-from sculpt_robot.bringup import Bringup
+from sculpt_core import paths
+from sculpt_bringup.bringup import Bringup
 cell = Bringup()
 print(json.dumps({"module": paths.__file__, "config": str(paths.config_dir()),
                   "model": str(paths.model_path("models/compact")),
@@ -67,7 +70,7 @@ def test_colcon_install_runs_from_share_with_the_sources_gone(tmp_path, ros_doma
     install = ws / "install"
     for package in PYTHON_PACKAGES:
         scripts = console_scripts(package)
-        assert scripts or package in DATA_ONLY, f"{package} declares no console scripts"
+        assert scripts or package in LIBRARY_ONLY, f"{package} declares no console scripts"
         for exe in scripts:
             path = install / package / "lib" / package / exe
             assert path.is_file() and os.access(path, os.X_OK), f"missing {path}"
@@ -79,6 +82,9 @@ def test_colcon_install_runs_from_share_with_the_sources_gone(tmp_path, ros_doma
         for name in files:
             installed = install / package / "share" / package / name
             assert installed.read_bytes() == (REPO / name).read_bytes(), f"{installed} differs"
+    for package, files in NOT_SHIPPED.items():
+        for name in files:
+            assert not (install / package / "share" / package / name).exists(), name
 
     # The repository moved away: only install/ is left, in a folder with no config/ above it.
     for source in ("src", "config", "models", "launch", "build"):
@@ -93,16 +99,16 @@ def test_colcon_install_runs_from_share_with_the_sources_gone(tmp_path, ros_doma
     assert out.returncode == 0, out.stderr[-3000:]
     found = json.loads(out.stdout.splitlines()[-1])
     share = f"{install}/{{0}}/share/{{0}}".format
-    assert found["module"].startswith(f"{install}/sculpt_msgs_py/lib/")
-    assert found["config"] == share("sculpt_msgs_py") + "/config"
+    assert found["module"].startswith(f"{install}/sculpt_core/lib/")
+    assert found["config"] == share("sculpt_bringup") + "/config"
     assert found["model"] == share("sculpt_policy") + "/models/compact"
-    assert found["launch"] == share("sculpt_bringup") + "/launch/sim_cell.launch.xml"
+    assert found["launch"] == share("sculpt_sim") + "/launch/sim_cell.launch.xml"
     commands = found["commands"]
     assert list(commands) == list(SIM_CELL)
     for name, argv in commands.items():
         assert argv[0] == f"{install}/{SIM_CELL[name]}/lib/{SIM_CELL[name]}/{name}"
         assert argv[argv.index("--params-file") + 1] == \
-            share("sculpt_msgs_py") + f"/config/{name}.yaml"
+            share("sculpt_bringup") + f"/config/{name}.yaml"
 
     # A node started from install/ reads cell.yaml and the compact checkpoint from share/.
     log = tmp_path / "policy_server.log"
@@ -141,7 +147,7 @@ def fake_install(prefix: Path, package: str, files: list[str]) -> Path:
 
 
 def test_lookups_prefer_the_source_tree_then_the_ament_index(tmp_path, monkeypatch):
-    from sculpt_msgs_py import paths
+    from sculpt_core import paths
     monkeypatch.delenv("SCULPT_CONFIG_DIR", raising=False)
     monkeypatch.delenv("AMENT_PREFIX_PATH", raising=False)
     monkeypatch.chdir(tmp_path)
@@ -153,7 +159,9 @@ def test_lookups_prefer_the_source_tree_then_the_ament_index(tmp_path, monkeypat
         paths.package_share("realsense2_camera")
 
     prefix = tmp_path / "install"
-    config = fake_install(prefix, "sculpt_msgs_py", ["config/cell.yaml"])
+    config = fake_install(prefix, "sculpt_bringup", ["config/cell.yaml",
+                                                     "launch/real_cell.launch.xml"])
+    launch = fake_install(prefix, "sculpt_sim", ["launch/sim_cell.launch.xml"])
     models = fake_install(prefix, "sculpt_policy", ["models/compact/config.json"])
     monkeypatch.setenv("AMENT_PREFIX_PATH", f"{prefix}:{Path(sys.executable).parent.parent}")
     # running from the source tree, a sourced (maybe older) install is never read instead
@@ -164,8 +172,11 @@ def test_lookups_prefer_the_source_tree_then_the_ament_index(tmp_path, monkeypat
     assert paths.config_dir() == config / "config"
     assert paths.config_path("cell.yaml") == config / "config" / "cell.yaml"
     assert paths.model_path("models/compact") == models / "models" / "compact"
-    with pytest.raises(paths.PackageNotFound, match="'sculpt_bringup' not found"):
-        paths.launch_path("sim_cell.launch.xml")         # not in this fake install
+    # launch files: sculpt_bringup's, then sculpt_sim's
+    assert paths.launch_path("real_cell") == config / "launch" / "real_cell.launch.xml"
+    assert paths.launch_path("sim_cell.launch.xml") == launch / "launch" / "sim_cell.launch.xml"
+    with pytest.raises(paths.PackageNotFound, match="no launch file franky_sim_cell"):
+        paths.launch_path("franky_sim_cell")             # not in this fake install
     monkeypatch.undo()
     monkeypatch.chdir(tmp_path)
 

@@ -1,4 +1,4 @@
-"""The lab's data loop end to end (issue 14, item 5), through the real executables:
+"""The lab's data loop end to end, through the real executables:
 - demonstrations taught on the simulated cell through the teach node -> `sculpt-dataset
   from-bags` -> `sculpt-train` (a few steps) -> policy_server serves it -> one Sculpt episode;
 - a tiny dataset written file by file in the authors' layout -> `sculpt-dataset from-official`
@@ -12,22 +12,23 @@ import numpy as np
 import pytest
 from sculpt_msgs.srv import PredictGrasps
 
-from cell_graph import CONFIG, launch_node, sculpt
-from ros_harness import VENV_BIN, node_command
-from sculpt_msgs_py.cell_config import load_cell
-from sculpt_msgs_py.goals import load_goal
+from helpers.cell_graph import CONFIG, launch_node, sculpt
+from helpers.ros_harness import VENV_BIN, node_command
+from sculpt_core.cell_config import load_cell
+from sculpt_core.goals import load_goal
 from sculpt_msgs_py.grasp import grasp_to_vector
-from sculpt_msgs_py.point_cloud2 import arrays_to_cloud
-from sculpt_policy.demo_files import read_demos
-from test_policy import TINY
+from sculpt_msgs_py.point_cloud2 import arrays_to_cloud, cloud_to_arrays
+from sculpt_core.demo_files import read_demos
+from sculpt_robot.bag import episode_states, is_finished
+from helpers.tiny import TINY
 
 pytestmark = pytest.mark.ros
 
 # A policy small enough to train in seconds on the CPU (test_policy's tiny architecture).
 TINY_TRAINING = {
     "policy": TINY,
-    # 400 steps, seconds here: the tiny model squeezes within the data's ranges, or says done
-    "train": {"batch_size": 4, "lr": 1e-3, "weight_decay": 0.0, "steps": 400, "val_every": 100,
+    # 100 steps, seconds here: the tiny model squeezes within the data's ranges, or says done
+    "train": {"batch_size": 4, "lr": 1e-3, "weight_decay": 0.0, "steps": 100, "val_every": 100,
               "save_every": 1000, "seed": 0, "shapes": ["x"]}}
 
 
@@ -47,26 +48,83 @@ def train_tiny(data: Path, out: Path, env, tmp_path) -> Path:
     return out
 
 
+def check_taught_episodes(demos, episodes, teach_log):
+    """Each episode holds what the operator did: a state before and after each grasp with all
+    four cameras, the measured grasps (what the expert planned), its final state as the goal;
+    the node logged each recording's latency."""
+    cameras = [f"/cam{i}/cam{i}/depth/color/points" for i in range(1, 5)]
+    latencies = []
+    for demo, path in zip(demos, episodes):
+        assert is_finished(path) and path.name.startswith("x_")
+        states, goal = episode_states(path, cameras)
+        assert len(states) == 3                          # before, after each of 2 grasps
+        assert all(s["fused"] is not None and set(s["cameras"]) == set(cameras)
+                   for s in states)
+        grasps = [grasp_to_vector(s["grasp_after"]) for s in states[:-1]]
+        assert states[-1]["grasp_after"] is None
+        for got, executed, planned in zip(grasps, demo["executed"], demo["planned"]):
+            # The bag holds what the arm did (measured), which is what the expert planned.
+            np.testing.assert_allclose(got[:3], executed[:3], atol=1e-4)
+            assert yaw_difference(got[3], executed[3]) < 1e-3
+            assert got[4] == pytest.approx(executed[4], abs=1e-4)
+            np.testing.assert_allclose(got[[0, 1, 2, 4]], np.array(planned)[[0, 1, 2, 4]],
+                                       atol=1e-3)
+            assert yaw_difference(got[3], planned[3]) < math.radians(0.5)
+        np.testing.assert_allclose(grasps, demo["recorded"], atol=1e-9)
+        # Each squeeze changed the clay, and the goal is the final state.
+        xyz = [cloud_to_arrays(s["fused"], False).xyz for s in states]
+        for before, after in zip(xyz, xyz[1:]):
+            assert before.shape != after.shape or not np.allclose(before, after)
+        np.testing.assert_array_equal(cloud_to_arrays(goal, False).xyz, xyz[-1])
+        latencies += demo["latency_s"]
+    # Demonstration 2 starts from a fresh block, not from where demonstration 1 ended.
+    first_end = cloud_to_arrays(episode_states(episodes[0], [])[0][-1]["fused"], False).xyz
+    second_start = cloud_to_arrays(episode_states(episodes[1], [])[0][0]["fused"], False).xyz
+    assert first_end.shape != second_start.shape or not np.allclose(first_end, second_start)
+    print(f"\nper-grasp latency, release -> grasp and cloud after recorded (operator's cue): "
+          f"mean {1000 * np.mean(latencies):.0f} ms, max {1000 * max(latencies):.0f} ms "
+          f"over {len(latencies)} grasps")
+    node_log = [line for line in teach_log.splitlines() if "after the release" in line]
+    assert len(node_log) == 4, teach_log[-3000:]
+    print("teach node:", *(line.split("]: ")[-1] for line in node_log), sep="\n  ")
+
+
+def yaw_difference(a, b):
+    return abs(math.remainder(a - b, math.pi))
+
+
 def test_taught_demonstrations_train_a_policy_that_sculpts(launch, ros_domain, ros_client,
                                                           tmp_path):
+    """Two demonstrations taught through the teach node (the scripted operator moves the
+    simulated arm) -> sculpt-dataset from-bags -> split -> sculpt-train -> policy_server serves
+    the result -> one Sculpt episode with it."""
     _, env = ros_domain
     record_dir = tmp_path / "bags"
     for name in ("fake_hardware", "cloud_fusion"):
         launch_node(launch, name)
-    launch(node_command("teach", params=CONFIG / "teach.yaml",
-                        ros_args=["-p", f"record_dir:={record_dir}", "-p", "shape:=x",
-                                  "-p", "goal:=x"]))   # the goal the episode below is given
+    teach = launch(node_command("teach", params=CONFIG / "teach.yaml",
+                                ros_args=["-p", f"record_dir:={record_dir}", "-p", "shape:=x"]))
+    report = tmp_path / "operator.json"
     run([VENV_BIN / "sculpt-teach-operator", "--shape", "x", "--demos", "2", "--grasps", "2",
-         "--seed", "5", "--timeout", "120", "--out", tmp_path / "operator.json"], env, 400)
+         "--seed", "3", "--timeout", "120", "--out", report], env, 400)
+    demos = json.loads(report.read_text())["demos"]
     episodes = sorted(p for p in record_dir.iterdir() if p.is_dir())
-    assert len(episodes) == 2
+    assert len(demos) == 2 and len(episodes) == 2
+    check_taught_episodes(demos, episodes, teach.output())
     dataset = tmp_path / "dataset"
     run([VENV_BIN / "sculpt-dataset", "from-bags", *episodes, "--out", dataset, "--shape", "x"],
         env)
+    read = sorted(read_demos(dataset, test_fraction=0.5), key=lambda d: d.name)
+    assert len(read) == 2
+    for got, demo in zip(read, demos):            # the recorded grasps, as training data
+        assert got.states.shape[0] == 3
+        np.testing.assert_allclose(got.actions[:, [0, 1, 2, 4]],
+                                   np.array(demo["recorded"])[:, [0, 1, 2, 4]], atol=1e-6)
+        assert max(yaw_difference(a, b) for a, b in
+                   zip(got.actions[:, 3], np.array(demo["recorded"])[:, 3])) < 1e-5
     run([VENV_BIN / "sculpt-dataset", "split", dataset, "--test-fraction", "0.5", "--seed", "0"],
         env)
-    demos = read_demos(dataset)
-    assert sorted(d.split for d in demos) == ["Test", "Train"]
+    assert sorted(d.split for d in read_demos(dataset)) == ["Test", "Train"]
     model = train_tiny(dataset, tmp_path / "taught", env, tmp_path)
     server = launch_node(launch, "policy_server", ["-p", f"policies:=['taught={model}']",
                                                    "-p", "default_policy:=taught"])

@@ -9,8 +9,8 @@ import pytest
 
 from sculpt_msgs_py.grasp import vector_to_grasp
 from sculpt_msgs_py.point_cloud2 import arrays_to_cloud
-from sculpt_policy.demo_files import DatasetError, read_demos, write_demo
-from sculpt_robot.dataset_cli import episode_demo, main as dataset_main
+from sculpt_core.demo_files import DatasetError, read_demos, write_demo
+from sculpt_data.dataset_cli import episode_demo, main as dataset_main
 from sculpt_robot.recorder import EpisodeRecorder
 
 FIXTURE = Path(__file__).parent / "fixtures" / "replay_x"

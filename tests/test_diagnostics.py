@@ -15,10 +15,10 @@ from sculpt_msgs.action import ExecuteGrasp, Sculpt
 from sculpt_msgs.srv import PredictGrasps
 from std_srvs.srv import Trigger
 
-from cell_graph import CONFIG, HEURISTIC
-from ros_harness import (SMOKE_CLAY, NodeProcess, RosClient, next_domain_id, node_command,
+from helpers.cell_graph import CONFIG, HEURISTIC
+from helpers.ros_harness import (SMOKE_CLAY, NodeProcess, RosClient, next_domain_id, node_command,
                          ros_environment)
-from sculpt_msgs_py.diagnostics import (ERROR, OK, STALE, WARN, LatencyWindow, RateMeter,
+from sculpt_core.diagnostics import (ERROR, OK, STALE, WARN, LatencyWindow, RateMeter,
                                         Status, level_above, level_below, worst)
 from sculpt_msgs_py.diagnostics_ros import (attach_diagnostics, format_value,
                                             from_diagnostic_array, to_diagnostic_array)
@@ -279,7 +279,7 @@ def test_sculpt_loop_state_servers_and_last_result(cell, show_output_on_failure)
     assert "capture" in servers.message
 
     sculpt = client.action(Sculpt, "/sculpt/sculpt", timeout=60)
-    handle = client.wait_future(sculpt.send_goal_async(Sculpt.Goal(goal_name="x")), 30)
+    handle = sculpt.send_goal(Sculpt.Goal(goal_name="x"), None, 30.0)
     assert handle.accepted
     capturing = log.wait("sculpt_loop: episode", lambda s: s.values["state"] == "capturing")
     assert capturing.level == OK and capturing.values["goal"] == "x"
@@ -293,6 +293,7 @@ def test_sculpt_loop_state_servers_and_last_result(cell, show_output_on_failure)
 
 
 @ros
+@pytest.mark.xdist_group("franky")       # franky-sim's fixed ports: one robot at a time
 def test_gripper_driver_reports_a_latched_franky_fault_until_reset(launch, ros_client):
     """The franky backend against franky-sim: a refused move is a robot error that the driver
     latches; both its backend and its e-stop status are ERROR with franky's message until an

@@ -8,24 +8,24 @@ import torch
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial.distance import cdist
 
-from sculpt_eval.evaluate import (confusion, markdown_tables, overshoot, start_block,
-                                  settings_mismatch, summarise)
+from sculpt_eval.aggregate import confusion, overshoot, summarise
+from sculpt_eval.episodes import settings_mismatch, start_block
 from sculpt_eval.evaluate import main as evaluate_main
+from sculpt_eval.tables import markdown_tables
 from sculpt_eval.scaling import main as scaling_main
-from sculpt_msgs_py.cell_config import load_cell
-from sculpt_msgs_py.goals import load_goal
+from sculpt_core.cell_config import load_cell
+from sculpt_core.goals import load_goal
 from sculpt_policy.checkpoint import save_checkpoint
 from sculpt_policy.checkpoint_predictor import CheckpointPredictor
-from sculpt_policy.demo_files import write_demo
-from sculpt_policy.heuristic import HeuristicPolicy, sector_excess
-from sculpt_policy.metrics import chamfer, emd, hausdorff, hausdorff_max
-from sculpt_policy.models import build_policy
+from sculpt_core.demo_files import write_demo
+from sculpt_policy.baselines.heuristic import HeuristicPolicy, sector_excess
+from sculpt_core.metrics import chamfer, emd, hausdorff, hausdorff_max
 from sculpt_policy.normalizer import MinMaxNormalizer
-from sculpt_policy.policy_config import PolicyConfig
-from sculpt_policy.vinn import VINNPolicy
+from sculpt_policy.policies import build_policy, config_from_dict
+from sculpt_policy.baselines.vinn import VINNPolicy
 from sculpt_sim.simulated_cell import SimulatedCell
 
-from test_policy import TINY, toy_demos
+from helpers.tiny import TINY, TINY_ACT, toy_demos
 
 NORM = MinMaxNormalizer([0.52, -0.08, 0.117, -1.57, 0.004, -1], [0.68, 0.08, 0.2, 1.57, 0.08, 1])
 
@@ -71,7 +71,7 @@ def test_heuristic_picks_the_largest_radius_of_gyration_gap():
 @pytest.fixture
 def tiny_setup(tmp_path):
     torch.manual_seed(0)
-    ckpt = save_checkpoint(tmp_path / "tiny", build_policy(PolicyConfig.from_dict(TINY), NORM))
+    ckpt = save_checkpoint(tmp_path / "tiny", build_policy(config_from_dict(TINY), NORM))
     for d in toy_demos(2):
         write_demo(tmp_path / "data", "X", "Train", int(d.name[-1]), d.states, d.actions)
     np.save(tmp_path / "data" / "X" / "goal.npy", toy_demos(1)[0].goal)
@@ -91,8 +91,7 @@ def test_each_baseline_returns_valid_grasps_for_a_real_state(tiny_setup, tmp_pat
     assert len(vinn.keys) == 2 * 4 * (360 // 15)
     p = vinn.predict(state, goal)
     assert p.done or (len(p.grasps) == 1 and valid(p.grasps))
-    act_cfg = dict(TINY, kind="act", act_dim=32, act_layers=1, act_heads=2, act_latent=8)
-    act = build_policy(PolicyConfig.from_dict(act_cfg), NORM)
+    act = build_policy(config_from_dict(TINY_ACT), NORM)
     s, chunk = torch.rand(3, 128, 3) * 0.05 + 0.1, torch.rand(3, 4, 6) * 2 - 1
     loss = act(s, s, torch.zeros(3, 6), chunk)
     loss.backward()
@@ -109,8 +108,8 @@ def test_small_evaluation_run_writes_tables_and_figures(tiny_setup, tmp_path):
     args = ["--data", str(root / "data"), "--out", str(out), "--shapes", "x", "--runs", "1",
             "--max-grasps", "2", "--observation", "truth", "--tsne", str(ckpt),
             "--policy", f"tiny={ckpt}", "--policy", "heuristic=heuristic:radial",
-            "--starts", "varied"]
-    evaluate_main(args)                 # on the default clay: MPM
+            "--starts", "varied", "--clay", "voxel"]
+    evaluate_main(args)            # the voxel clay: this checks the plumbing, not sculpting
     table = (out / "tables.md").read_text()
     assert "| tiny |" in table and "| heuristic |" in table and "Noise floor" in table
     assert "| demo (expert) |" in table and "of its best |" in table
@@ -186,6 +185,7 @@ def test_evaluation_through_the_ros_graph_with_per_shape_specs(tiny_setup, tmp_p
     out = tmp_path / "eval_ros"
     evaluate_main(["--data", str(root / "data"), "--out", str(out), "--shapes", "x",
                    "--runs", "1", "--max-grasps", "2", "--tsne", str(ckpt), "--ros",
+                   "--clay", "voxel",
                    "--policy", f"tiny (S)={tmp_path / 'single_{shape}'}",
                    "--policy", "heuristic=heuristic:radial"])
     results = json.loads((out / "results.json").read_text())

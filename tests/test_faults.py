@@ -1,6 +1,7 @@
 """Faults during a sculpt episode, each in real processes: a camera unplugged, the policy
 server killed, the driver killed and restarted, cancel and e-stop mid-squeeze, and the
-recording process killed with SIGKILL."""
+recording process killed with SIGKILL. (A camera fused around when min_cameras allows is
+cloud_fusion's: tests/test_cloud_fusion_node.py; the capture rules: test_node_libraries.py.)"""
 import time
 
 import pytest
@@ -10,14 +11,14 @@ from rosbags.rosbag2 import Reader
 from action_msgs.msg import GoalStatus
 from std_srvs.srv import Trigger
 
-from cell_graph import hardware_state, launch_graph, launch_node, sculpt, start_sculpt
+from helpers.cell_graph import hardware_state, launch_graph, launch_node, sculpt, start_sculpt
 from sculpt_robot.bag import episode_states, is_finished, read_episode
 
 pytestmark = [pytest.mark.ros, pytest.mark.fault]
 CAMERAS = [f"/cam{i}/cam{i}/depth/color/points" for i in range(1, 5)]
 # Short timeouts so that each fault shows within seconds.
 LOOP = ["-p", "execute_stall_timeout:=6.0", "-p", "policy_ping_timeout:=3.0",
-        "-p", "predict_timeout:=15.0", "-p", "capture_timeout:=5.0"]
+        "-p", "predict_timeout:=15.0", "-p", "capture_timeout:=5.0", "-p", "server_wait:=5.0"]
 SLOW_ARM = ["-p", "time_scale:=0.5", "-p", "camera_rate:=2.0"]     # ~6 s per grasp
 OPEN, OBSERVATION_Z, CLEARANCE = 0.08, 0.425, 0.08
 
@@ -59,20 +60,14 @@ def test_camera_unplugged_mid_episode_aborts_naming_it(launch, ros_client):
     assert 1 <= res.result.grasps_executed < 6 and res.result.chamfer > 0
 
 
-def test_camera_unplugged_fused_around_when_min_cameras_allows(launch, ros_client):
-    launch_graph(launch, ["-p", "camera_rate:=2.0", "-p", "muted_cameras:=cam3"],
-                 sculpt_loop=LOOP, cloud_fusion=["-p", "min_cameras:=3"])
-    result, feedback = sculpt(ros_client, "x", 2)
-    assert result.success and result.grasps_executed == 2
-
-
 def test_policy_server_killed_mid_episode_no_stale_grasps(launch, ros_client):
-    # min_grasps: the first grasp must not hang on the policy's stop decision (compact says
-    # done on the fresh block in about 1 sampling seed in 20).
+    # A policy predicting chunks of several grasps (compact, one denoising pass an answer), so
+    # that grasps are queued when its server dies. min_grasps 8: no stop token ends the episode
+    # before the kill.
     procs = launch_graph(
-        launch, SLOW_ARM, sculpt_loop=LOOP + ["-p", "min_grasps:=1"],
-        policy_server=["-p", "policies:=['compact=models/compact']",
-                       "-p", "default_policy:=compact"])
+        launch, SLOW_ARM, sculpt_loop=LOOP + ["-p", "min_grasps:=8"],
+        policy_server=["-p", "policies:=['compact=models/compact?sampler=ddim&steps=1"
+                             "&consensus=1']", "-p", "default_policy:=compact"])
     handle, feedback = start_sculpt(ros_client, "x", 8)
     ros_client.wait_for(lambda: feedback, 180, "first grasp")
     procs["policy_server"].kill()
@@ -103,7 +98,9 @@ def test_driver_killed_mid_squeeze_then_restarted(launch, ros_client):
     assert width == pytest.approx(OPEN) and pose[2] == pytest.approx(OBSERVATION_Z)
 
 
-def test_cancel_mid_squeeze_opens_and_retreats(launch, ros_client):
+def test_cancel_then_estop_mid_squeeze_each_free_the_clay(launch, ros_client):
+    """In one cell: a Sculpt goal canceled mid-squeeze opens and retreats; the next one
+    e-stopped mid-squeeze opens and lifts straight up, and goals are refused until reset."""
     launch_graph(launch, SLOW_ARM, sculpt_loop=LOOP)
     handle, _ = start_sculpt(ros_client, "x", 5)
     wait_squeezing(ros_client)
@@ -113,9 +110,6 @@ def test_cancel_mid_squeeze_opens_and_retreats(launch, ros_client):
     pose, width = hardware_state(ros_client)
     assert width == pytest.approx(OPEN) and pose[2] == pytest.approx(OBSERVATION_Z)
 
-
-def test_estop_mid_squeeze_opens_lifts_and_refuses_until_reset(launch, ros_client):
-    launch_graph(launch, SLOW_ARM, sculpt_loop=LOOP)
     handle, _ = start_sculpt(ros_client, "x", 5)
     squeeze = wait_squeezing(ros_client)
     estop = ros_client.service(Trigger, "/sculpt/estop")

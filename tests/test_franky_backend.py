@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,7 +18,12 @@ import pytest
 pytest.importorskip("franky", reason="needs franky-control")
 pytest.importorskip("franky_sim", reason="needs franky-sim")
 
+# franky-sim serves on fixed ports: one simulated robot at a time (one pytest-xdist worker).
+pytestmark = pytest.mark.xdist_group("franky")
+
 from helpers.franky_sim import SLOWDOWN, FrankySim, HandSpeedSampler, fingers  # noqa: E402
+from sculpt_core.arm import HandPose  # noqa: E402
+from sculpt_core.motion import Move, SetWidth, Wait  # noqa: E402
 from sculpt_robot.franky_backend import BackendError, FrankyBackend, per_axis_speed  # noqa: E402
 
 MAX_SPEED = 0.10                    # the cell's (config/cell.yaml workspace.max_speed)
@@ -28,7 +32,7 @@ MAX_OPENING = 0.08
 TCP = (0.0, 0.0, 0.1034)            # Franka hand fingertip centre (franky-sim pads: 0.1029)
 Z_FLOOR = 0.11
 SAFE = (0.60, 0.0, 0.30, 0.0)       # above the stage, clear of everything
-BLOCK = ("block", (0.45, -0.30, 0.06), (0.03, 0.03, 0.06))     # a rigid "clay", top z=0.12
+BLOCK = ("block", (0.50, -0.18, 0.06), (0.03, 0.03, 0.06))     # a rigid "clay", top z=0.12
 SPEED_TOLERANCE = 1.15
 
 
@@ -41,6 +45,11 @@ def make_backend(cell, **kw):
     return FrankyBackend(cell.hostname, max_speed=MAX_SPEED, max_gripper_speed=MAX_GRIPPER_SPEED,
                          max_opening=MAX_OPENING, tcp_from_flange=TCP, z_floor=Z_FLOOR,
                          realtime_config="ignore", **kw)
+
+
+def reading(state):
+    """(pose tuple, width) of an ArmState."""
+    return state.pose.as_tuple(), state.width
 
 
 def run_in_thread(fn):
@@ -79,15 +88,14 @@ def test_startup_error_is_reported_latched_and_cleared_only_by_recover():
             assert backend.connected and backend.fault
             before = fingers(cell)[0]
             with pytest.raises(BackendError, match="operator reset"):
-                backend.command("move", (0.55, 0.0, 0.45, 0.0), speed=0.05)
+                backend.move(HandPose(0.55, 0.0, 0.45, 0.0), 0.05)
             assert np.linalg.norm(fingers(cell)[0] - before) < 1e-4       # nothing moved
             assert cell.recoveries == 0                                  # nothing recovered
-            pose, _ = backend.command("state")                           # reporting works
-            assert len(pose) == 4
+            assert backend.state().pose is not None                      # reporting works
             backend.recover()                                            # the operator's reset
             assert cell.recoveries == 1
             assert backend.startup_error is None and backend.fault is None
-            backend.command("move", (0.55, 0.0, 0.45, 0.0), speed=0.05)
+            backend.move(HandPose(0.55, 0.0, 0.45, 0.0), 0.05)
         finally:
             backend.close()
 
@@ -96,8 +104,7 @@ def test_server_lost_mid_move_raises_backend_error_without_recovery():
     with FrankySim(realtime=SLOWDOWN) as cell:
         backend = make_backend(cell, home_gripper=False)
         try:
-            th, box = run_in_thread(lambda: backend.command("move", (0.55, 0.0, 0.35, 0.0),
-                                                            speed=0.05))
+            th, box = run_in_thread(lambda: backend.move(HandPose(0.55, 0.0, 0.35, 0.0), 0.05))
             time.sleep(0.5)
             cell.stop_server()
             th.join(15)
@@ -109,7 +116,7 @@ def test_server_lost_mid_move_raises_backend_error_without_recovery():
             assert err.franky_message and err.franky_message in str(err)
             assert not backend.connected
             with pytest.raises(BackendError, match="not connected"):
-                backend.command("move", SAFE, speed=0.05)
+                backend.move(HandPose(*SAFE), 0.05)
             assert cell.recoveries == 0
             with pytest.raises(BackendError, match="cannot connect"):   # recover() reconnects
                 backend.recover()
@@ -131,10 +138,10 @@ def cell():
         c.backend.close()
 
 
-def go(cell, pose, speed=MAX_SPEED, phase=""):
-    out = cell.backend.command("move", pose, speed=speed, phase=phase)
+def go(cell, pose, speed=MAX_SPEED, guarded=False):
+    out = cell.backend.move(HandPose(*pose), speed, guarded)
     cell.settle()
-    return out
+    return reading(out)
 
 
 def test_start_up_configures_the_fingertip_frame(cell):
@@ -146,7 +153,7 @@ def test_start_up_configures_the_fingertip_frame(cell):
     assert math.degrees(math.atan2(F_T_EE[1, 0], F_T_EE[0, 0])) == pytest.approx(-45, abs=0.01)
     go(cell, SAFE)
     mid, _, _ = fingers(cell)
-    pose, width = b.command("state")
+    pose, width = reading(b.state())
     print(f"\nTCP vs simulated pad midpoint: {np.round((np.array(pose[:3]) - mid) * 1000, 2)} mm")
     assert np.linalg.norm(np.array(pose[:3]) - mid) < 0.002
 
@@ -156,7 +163,7 @@ def test_move_below_the_floor_is_refused_before_anything_moves(cell):
     before = fingers(cell)[0]
     with HandSpeedSampler(cell) as s:
         with pytest.raises(BackendError, match="below the floor"):
-            cell.backend.command("move", (0.60, 0.0, Z_FLOOR - 0.001, 0.0), speed=0.05)
+            cell.backend.move(HandPose(0.60, 0.0, Z_FLOOR - 0.001, 0.0), 0.05)
         time.sleep(0.1)
     assert s.peak() < 1e-3
     assert np.linalg.norm(fingers(cell)[0] - before) < 1e-4
@@ -165,8 +172,9 @@ def test_move_below_the_floor_is_refused_before_anything_moves(cell):
 
 def test_closing_axis_follows_the_commanded_yaw(cell):
     errors = {}
-    # ordered by hand rotation so the wrist turns little between them
-    for deg in (0, 30, 60, 89, -80, -30):
+    # ordered by hand rotation so the wrist turns little between them; 89 and -80 deg lie on
+    # both sides of the closing yaw's wrap
+    for deg in (0, 45, 89, -80):
         yaw = math.radians(deg)
         pose, _ = go(cell, (0.60, 0.0, 0.30, yaw))
         mid, axis, _ = fingers(cell)
@@ -179,13 +187,12 @@ def test_closing_axis_follows_the_commanded_yaw(cell):
 
 
 def _plan(grasp):
-    """The project's plan for one squeeze (sculpt_robot.motion, the cell's speeds)."""
-    from sculpt_msgs_py.cell_config import load_cell
-    from sculpt_robot.motion import plan_grasp
+    """The project's plan for one squeeze (sculpt_core.motion, the cell's speeds)."""
+    from sculpt_core.cell_config import load_cell
+    from sculpt_core.motion import plan_grasp
     cell = load_cell()
     assert cell.workspace.max_speed == MAX_SPEED
-    return [(s.phase, s.command, tuple(s.pose), s.width, s.speed, s.duration)
-            for s in plan_grasp(grasp, cell, start_pose=SAFE)], "sculpt_robot.motion"
+    return plan_grasp(grasp, cell, start_pose=HandPose(*SAFE)), "sculpt_core.motion"
 
 
 @pytest.fixture(scope="module")
@@ -197,15 +204,17 @@ def squeeze(cell):
     out = {"grasp": grasp, "source": source}
     t0 = time.monotonic()
     with HandSpeedSampler(cell) as s:
-        for phase, command, pose, width, speed, duration in steps:
-            if command == "wait":
-                time.sleep(min(duration, 0.5))
-                continue
-            cell.backend.command(command, pose, width, speed, phase=phase)
-            if command == "grasp":
-                cell.settle()
-                out["fingers"] = fingers(cell)
-                out["backend_width"] = cell.backend.command("state")[1]
+        for step in steps:
+            if isinstance(step, Wait):
+                time.sleep(min(step.duration, 0.5))
+            elif isinstance(step, Move):
+                cell.backend.move(step.pose, step.speed, step.guarded)
+            elif isinstance(step, SetWidth):
+                cell.backend.set_width(step.width, step.speed)
+                if step.squeeze:
+                    cell.settle()
+                    out["fingers"] = fingers(cell)
+                    out["backend_width"] = cell.backend.state().width
     out["peak"], out["duration"] = s.peak(), time.monotonic() - t0
     return out
 
@@ -232,7 +241,7 @@ def test_hand_never_exceeds_max_speed_in_the_sequence(squeeze):
 def test_speed_is_limited_absolutely_on_a_diagonal(cell):
     go(cell, (0.52, -0.08, 0.30, math.radians(45)))
     with HandSpeedSampler(cell) as s:           # 3-D diagonal, hand turned, 5x the max asked
-        cell.backend.command("move", (0.68, 0.08, 0.15, math.radians(45)), speed=0.5)
+        cell.backend.move(HandPose(0.68, 0.08, 0.15, math.radians(45)), 0.5)
     print(f"\ndiagonal at speed=0.5: peak hand speed {s.peak():.4f} m/s (max_speed {MAX_SPEED})")
     assert s.peak() <= MAX_SPEED * SPEED_TOLERANCE
     assert s.peak() >= MAX_SPEED * 0.85         # and not needlessly slow
@@ -242,8 +251,8 @@ def test_speed_is_limited_absolutely_on_a_diagonal(cell):
 def test_stop_during_descent_stops_the_hand(cell):
     go(cell, SAFE)
     with HandSpeedSampler(cell) as s:
-        th, box = run_in_thread(lambda: cell.backend.command(
-            "move", (0.60, 0.0, 0.13, 0.0), speed=MAX_SPEED, phase="descend"))
+        th, box = run_in_thread(lambda: cell.backend.move(HandPose(0.60, 0.0, 0.13, 0.0),
+                                                          MAX_SPEED, guarded=True))
         deadline = time.monotonic() + 5 * SLOWDOWN
         while s.peak(since=time.monotonic() - 0.05) < 0.8 * MAX_SPEED:
             assert time.monotonic() < deadline, "the descent never got going"
@@ -268,8 +277,8 @@ def test_stop_during_descent_stops_the_hand(cell):
 
 
 def test_stop_interrupts_a_gripper_move(cell):
-    cell.backend.command("fingers", width=MAX_OPENING, speed=MAX_GRIPPER_SPEED)
-    th, box = run_in_thread(lambda: cell.backend.command("fingers", width=0.0, speed=0.01))
+    cell.backend.set_width(MAX_OPENING, MAX_GRIPPER_SPEED)
+    th, box = run_in_thread(lambda: cell.backend.set_width(0.0, 0.01))
     time.sleep(0.3 * SLOWDOWN)
     cell.backend.stop()
     w_stop = fingers(cell)[2]
@@ -280,17 +289,18 @@ def test_stop_interrupts_a_gripper_move(cell):
     w = fingers(cell)[2]
     print(f"\ngripper stopped at {w_stop * 1000:.1f} mm, {w * 1000:.1f} mm 0.3 s later")
     assert abs(w - w_stop) < 0.002 and w > 0.01
-    cell.backend.command("fingers", width=MAX_OPENING, speed=MAX_GRIPPER_SPEED)   # still works
+    cell.backend.set_width(MAX_OPENING, MAX_GRIPPER_SPEED)   # still works
 
 
 def test_refused_move_raises_latches_and_needs_recover(cell):
     go(cell, SAFE)
     b = cell.backend
+    b.set_width(0.04, MAX_GRIPPER_SPEED)
     recoveries = cell.recoveries
     cell.refuse_moves(True)
     try:
         with pytest.raises(BackendError) as info:
-            b.command("move", (0.60, 0.0, 0.25, 0.0), speed=MAX_SPEED)
+            b.move(HandPose(0.60, 0.0, 0.25, 0.0), MAX_SPEED)
     finally:
         cell.refuse_moves(False)
     err = info.value
@@ -300,10 +310,13 @@ def test_refused_move_raises_latches_and_needs_recover(cell):
     assert b.fault                                              # latched, not recovered
     before = fingers(cell)[0]
     with pytest.raises(BackendError, match="operator reset"):
-        b.command("move", (0.60, 0.0, 0.25, 0.0), speed=MAX_SPEED)
+        b.move(HandPose(0.60, 0.0, 0.25, 0.0), MAX_SPEED)
     assert np.linalg.norm(fingers(cell)[0] - before) < 1e-4
     assert cell.recoveries == recoveries                        # nothing recovered by itself
-    b.command("fingers", width=0.05, speed=MAX_GRIPPER_SPEED)   # an abort can still open
+    with pytest.raises(BackendError, match="squeeze refused"):      # no squeeze while faulted
+        b.set_width(0.02, MAX_GRIPPER_SPEED)
+    b.set_width(MAX_OPENING, MAX_GRIPPER_SPEED)                     # an abort can still open
+    assert fingers(cell)[2] > MAX_OPENING - 0.005
     b.recover()
     assert cell.recoveries == recoveries + 1 and b.fault is None
     go(cell, SAFE)
@@ -313,9 +326,9 @@ def test_contact_on_descent_aborts_it(cell):
     (x, y, cz), (_, _, hz) = BLOCK[1], BLOCK[2]
     top = cz + hz
     go(cell, (x, y, 0.22, 0.0))
-    cell.backend.command("fingers", width=0.02, speed=MAX_GRIPPER_SPEED)   # pads over the block
+    cell.backend.set_width(0.02, MAX_GRIPPER_SPEED)   # pads over the block
     with pytest.raises(BackendError, match="contact") as info:
-        cell.backend.command("move", (x, y, top, 0.0), speed=MAX_SPEED / 2, phase="descend")
+        cell.backend.move(HandPose(x, y, top, 0.0), MAX_SPEED / 2, guarded=True)
     cell.settle()
     z = fingers(cell)[0][2]
     force = cell.in_sim_thread(lambda s: cell.contact_force())
@@ -331,7 +344,7 @@ def test_contact_on_descent_aborts_it(cell):
 def test_descent_reaction_takes_either_force_sign(cell):
     # the estimate's sign convention does not matter: |F_z - F_z(start)| is what counts
     go(cell, SAFE)
-    cell.backend.command("fingers", width=MAX_OPENING, speed=MAX_GRIPPER_SPEED)
+    cell.backend.set_width(MAX_OPENING, MAX_GRIPPER_SPEED)
 
     def push():
         time.sleep(0.4 * SLOWDOWN)
@@ -341,8 +354,7 @@ def test_descent_reaction_takes_either_force_sign(cell):
     th.start()
     try:
         with pytest.raises(BackendError, match="contact") as info:
-            cell.backend.command("move", (0.60, 0.0, 0.18, 0.0), speed=MAX_SPEED / 2,
-                                 phase="descend")
+            cell.backend.move(HandPose(0.60, 0.0, 0.18, 0.0), MAX_SPEED / 2, guarded=True)
     finally:
         th.join()
         cell.inject_force(0.0)

@@ -17,14 +17,14 @@ from sculpt_msgs.action import ExecuteGrasp, Sculpt
 from sculpt_msgs.msg import Grasp
 from sculpt_msgs.srv import CaptureCloud, PredictGrasps
 
-from cell_graph import CONFIG, HEURISTIC, launch_graph, sculpt
-from ros_harness import SMOKE_CLAY, node_command
+from helpers.cell_graph import CONFIG, HEURISTIC, cell_variant, launch_graph, sculpt
+from helpers.ros_harness import SMOKE_CLAY, node_command
 from sculpt_msgs_py.grasp import grasp_to_vector, vector_to_grasp
 from sculpt_msgs_py.point_cloud2 import (arrays_to_cloud, checked_xyz, cloud_to_arrays,
                                          ns_to_stamp)
-from sculpt_msgs_py.cell_config import load_cell
+from sculpt_core.cell_config import load_cell
 from sculpt_policy.synthetic import synthetic_clouds
-from sculpt_robot.motion import GraspRejected, plan_grasp
+from sculpt_core.motion import GraspRejected, plan_grasp
 
 pytestmark = pytest.mark.fault
 NODE_EXAMPLES = settings(max_examples=30, deadline=None,
@@ -194,11 +194,15 @@ def test_policy_server_fuzzed_requests_clear_errors_then_serves(launch, ros_clie
 
 
 # --- gripper_driver ---------------------------------------------------------------------
-def test_gripper_driver_fuzzed_goals_refused_with_the_limit_then_executes(launch, ros_client):
+def test_gripper_driver_fuzzed_goals_refused_with_the_limit_then_executes(launch, ros_client,
+                                                                          tmp_path):
     launch(node_command("fake_hardware", params=CONFIG / "fake_hardware.yaml",
                         ros_args=[*SMOKE_CLAY, "-p", "time_scale:=0.0",
                                   "-p", "camera_rate:=0.5"]))
-    launch(node_command("gripper_driver", params=CONFIG / "gripper_driver.yaml"))
+    # No hold: each valid goal runs its whole plan without the squeeze's 1 s wait.
+    quick = cell_variant(tmp_path, workspace={"hold_time": 0.0})
+    launch(node_command("gripper_driver", params=CONFIG / "gripper_driver.yaml",
+                        ros_args=["-p", f"cell_config:={quick}"]))
     client = ros_client.action(ExecuteGrasp, "/sculpt/execute_grasp", timeout=60)
     cell = load_cell("cell.yaml")
     limits = cell.workspace

@@ -4,18 +4,20 @@ episode replayed through fake_hardware (replay) + cloud_fusion + the loop."""
 import numpy as np
 import pytest
 
-from cell_graph import collect_states, launch_graph, sculpt
-from ros_harness import REPO
+from helpers.cell_graph import collect_states, launch_graph, sculpt
+from helpers.ros_harness import REPO
 from sculpt_msgs_py.point_cloud2 import cloud_to_arrays
-from sculpt_policy.metrics import chamfer
+from sculpt_core.metrics import chamfer
 from sculpt_robot.bag import episode_states
 
 pytestmark = pytest.mark.ros
 FIXTURE = REPO / "tests" / "fixtures" / "replay_x"
 
 
-def test_whole_graph_sculpts_in_the_voxel_sim(launch, ros_client):
+def test_whole_graph_sculpts_in_the_voxel_sim_and_refuses_an_unknown_goal(launch, ros_client):
     launch_graph(launch, ["-p", "camera_rate:=2.0"])
+    result, feedback = sculpt(ros_client, "pyramid", 2)
+    assert not result.success and "unknown goal_name 'pyramid'" in result.message
     seen = collect_states(ros_client)
     result, feedback = sculpt(ros_client, "x", 3)
     assert result.success, result.message
@@ -27,12 +29,6 @@ def test_whole_graph_sculpts_in_the_voxel_sim(launch, ros_client):
     # 0.05 mm; that a squeeze changes the clay is test_sim's.)
     ros_client.wait_for(lambda: len(seen) >= 4, 10, "a state after each grasp")
     assert not any(np.array_equal(a, b) for a, b in zip(seen, seen[1:]))
-
-
-def test_unknown_goal_aborts_with_a_reason(launch, ros_client):
-    launch_graph(launch, [])
-    result, feedback = sculpt(ros_client, "pyramid", 2)
-    assert not result.success and "unknown goal_name 'pyramid'" in result.message
 
 
 def test_recorded_episode_replays_through_the_graph(launch, ros_client):

@@ -1,4 +1,4 @@
-"""The launch files and the launch XML reader behind `bringup` (sculpt_robot.launch_xml): what
+"""The launch files and the launch XML reader behind `bringup` (sculpt_bringup.launch_xml): what
 it starts from each shipped file, the ros2 launch semantics it keeps, the errors it names."""
 import re
 from pathlib import Path
@@ -6,9 +6,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from sculpt_msgs_py.paths import PackageNotFound
-from sculpt_robot.bringup import Bringup, main as bringup_main, parse_launch_arguments
-from sculpt_robot.launch_xml import LaunchFileError, read_launch
+from sculpt_core.paths import PackageNotFound
+from sculpt_bringup.bringup import Bringup, main as bringup_main, parse_launch_arguments
+from sculpt_bringup.launch_xml import LaunchFileError, read_launch
 
 REPO = Path(__file__).resolve().parents[1]
 LAUNCH = REPO / "launch"

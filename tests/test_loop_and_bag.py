@@ -8,10 +8,10 @@ import pytest
 from rosbags.rosbag2 import Reader
 
 from sculpt_msgs_py.point_cloud2 import cloud_to_arrays
-from sculpt_policy.prediction import Prediction
+from sculpt_core.prediction import Prediction
 from sculpt_robot.bag import (FUSED_TOPIC, GRASP_TOPIC, is_finished, read_episode,
                               repair_episode, scan_unfinished)
-from sculpt_robot.loop import LoopAborted, LoopSettings, sculpt
+from sculpt_core.loop import LoopAborted, LoopSettings, sculpt
 
 GOAL = np.random.default_rng(0).normal(0, 0.02, (256, 3))
 

@@ -4,8 +4,9 @@ import pytest
 
 pytest.importorskip("taichi")
 
-from sculpt_msgs_py.cell_config import load_cell  # noqa: E402
-from sculpt_policy.metrics import chamfer  # noqa: E402
+from sculpt_core.cell_config import load_cell  # noqa: E402
+from sculpt_core.goals import load_goal  # noqa: E402
+from sculpt_core.metrics import chamfer  # noqa: E402
 from sculpt_sim.bench_clay import REFERENCE, load_reference, observe  # noqa: E402
 from sculpt_sim.clay import make_clay  # noqa: E402
 from sculpt_sim.expert import demonstration  # noqa: E402
@@ -55,15 +56,29 @@ def test_contact_only_schedule_gives_the_reference_schedules_shape(cell):
     assert chamfer(observe(pa, 0.005, cell), observe(pb, 0.005, cell, seed=1)) < 0.005
 
 
-def test_fast_clay_matches_the_stored_reference_after_the_first_x_grasp(cell):
-    """The shipped profile against the first MPM's result (full size: ~1.5 s)."""
+def test_the_expert_reaches_each_goal_and_x_matches_the_stored_reference(cell):
+    """The shipped profile, full size (~1.5 s a grasp): X's canonical plan from the default
+    block gives the first MPM's shape after its first grasp (the stored reference, within 1.5x
+    the noise floor of two samplings) and, like the randomised Line and Cone plans, ends near
+    its goal: below 9 mm and below 0.6 of the start's CD."""
     states, spacing = load_reference(REFERENCE, cell)
-    clay = make_clay("mpm", cell)
-    clay.grasp(demonstration("x", cell.stage.centre, cell.stage.top_z, None)[0])
-    ours = observe(clay.positions(), clay.cfg.spacing, cell)
-    theirs = observe(states[1], spacing, cell)
-    floor = chamfer(theirs, observe(states[1], spacing, cell, seed=1))
-    assert chamfer(ours, theirs) < 1.5 * floor, (chamfer(ours, theirs), floor)
+    sim = SimulatedCell(cell, seed=0)
+    rng = np.random.default_rng(5)
+    for shape in ("x", "line", "cone"):
+        sim.reset(0 if shape == "x" else 2)
+        goal = load_goal(shape)
+        start = chamfer(sim.observe(mode="truth"), goal)
+        plan = demonstration(shape, cell.stage.centre, cell.stage.top_z,
+                             None if shape == "x" else rng)
+        for k, g in enumerate(plan):
+            sim.grasp(g)
+            if shape == "x" and k == 0:
+                ours = observe(sim.clay.positions(), sim.clay.cfg.spacing, cell)
+                theirs = observe(states[1], spacing, cell)
+                floor = chamfer(theirs, observe(states[1], spacing, cell, seed=1))
+                assert chamfer(ours, theirs) < 1.5 * floor, (chamfer(ours, theirs), floor)
+        end = chamfer(sim.observe(mode="truth"), goal)
+        assert end < 0.009 and end < 0.6 * start, (shape, start, end)
 
 
 def test_truth_observation_is_the_surface_the_cameras_see(cell):

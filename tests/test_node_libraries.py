@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sculpt_msgs_py.cell_config import load_cell
+from sculpt_core.cell_config import load_cell
 from sculpt_msgs_py.grasp import vector_to_grasp
 from sculpt_msgs_py.point_cloud2 import arrays_to_cloud, cloud_to_arrays
-from sculpt_msgs_py.diagnostics import ERROR, OK, WARN
+from sculpt_core.diagnostics import ERROR, OK, WARN
 from sculpt_perception.capture import wait_for_group
 from sculpt_perception.ingest import IngestStats
 from sculpt_perception.sync import CloudSynchronizer

@@ -4,12 +4,12 @@ import copy
 import numpy as np
 import pytest
 
-from sculpt_msgs_py.cell_config import (CellConfig, load_cell, load_cell_dict, load_extrinsics,
+from sculpt_core.cell_config import (CellConfig, load_cell, load_cell_dict, load_extrinsics,
                                         save_extrinsics)
 from sculpt_msgs_py.point_cloud2 import decode_points
-from sculpt_msgs_py.transforms import make_transform
-from sculpt_perception.bench import render_messages
-from sculpt_perception.calibration import refine
+from sculpt_core.transforms import make_transform
+from sculpt_perception_tools.bench import render_messages
+from sculpt_perception_tools.calibration import refine
 from sculpt_perception.colour import ColourRule, rgb_to_hsv, rgb_to_lab
 from sculpt_perception.fusion import (FusionConfig, FusionError, crop_camera, fuse,
                                       grid_density_inliers, knn_inliers)

@@ -2,42 +2,31 @@
 overfits a few demonstrations."""
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-from sculpt_msgs_py.conventions import hand_rotation
+from sculpt_core.conventions import hand_rotation
 from sculpt_policy.checkpoint import load_checkpoint, save_checkpoint
 from sculpt_policy.checkpoint_predictor import CheckpointPredictor
-from sculpt_policy.demo_files import Demo, read_demos, write_demo
-from sculpt_policy.diffusion import NoiseSchedule, squared_cosine_betas
+from sculpt_core.demo_files import read_demos, write_demo
 from sculpt_policy.normalizer import MinMaxNormalizer
 from sculpt_policy.pointbert import (EncoderConfig, PointBERT, farthest_point_sample,
                                      load_pointbert_checkpoint)
-from sculpt_policy.policy import SculptDiffPolicy
-from sculpt_policy.policy_config import PolicyConfig
-from sculpt_policy.prediction import split_chunk
+from sculpt_policy.policies import (CHECKPOINT_DEFAULTS, DiffusionConfig, PolicyConfigError,
+                                    build_policy, config_from_dict)
+from sculpt_policy.policies.diffusion.schedule import NoiseSchedule, squared_cosine_betas
+from sculpt_core.prediction import split_chunk
 from sculpt_policy.probe import GraspClassifier, next_grasp_error, yaw_off_deg
 from sculpt_policy.probe import main as probe_main
 from sculpt_policy.train import train
 from sculpt_policy.training_samples import (DemoDataset, chunk_with_stop, rotate_about,
                                             rotate_actions)
-from sculpt_policy.unet import ConditionalUnet1D
+from sculpt_policy.policies.diffusion.unet import ConditionalUnet1D
 
-TINY = {"name": "tiny", "num_points": 128, "horizon": 4,
-        "encoder": {"num_group": 8, "group_size": 16, "encoder_dims": 32,
-                    "pointnet_dims": [16, 32, 32], "trans_dim": 32, "depth": 1,
-                    "num_heads": 2, "head_dims": [64, 32], "drop_path": 0.0},
-        "down_dims": [32, 64], "kernel_size": 3, "n_groups": 4, "step_embed_dim": 16,
-        "train_steps": 100, "sampler": "ddim", "inference_steps": 10, "cloud_scale": 0.1}
-CENTRE = (0.6, 0.0)
-
-
-def tiny_policy(seed=0):
-    torch.manual_seed(seed)
-    norm = MinMaxNormalizer([0.55, -0.05, 0.11, -1.6, 0.0, -1], [0.65, 0.05, 0.15, 1.6, 0.08, 1])
-    return SculptDiffPolicy(PolicyConfig.from_dict(TINY), norm)
+from helpers.tiny import CENTRE, NORM, TINY, TINY_ACT, tiny_policy, toy_demos
 
 
 def test_fps_spreads_points_and_runs_batched():
@@ -50,7 +39,7 @@ def test_fps_spreads_points_and_runs_batched():
 
 
 def test_encoder_and_unet_shapes_and_gradients():
-    enc = PointBERT(EncoderConfig(**TINY["encoder"]))
+    enc = PointBERT(config_from_dict(TINY).encoder)
     x = torch.rand(2, 128, 3, requires_grad=True)
     z = enc(x)
     assert z.shape == (2, 32)
@@ -221,11 +210,9 @@ def test_rotation_range_limits_the_augmentation():
 
 
 def test_separate_goal_encoder_is_trained_and_saved(tmp_path):
-    with pytest.raises(ValueError, match="goal_encoder"):
-        PolicyConfig.from_dict({**TINY, "goal_encoder": "twin"})
-    torch.manual_seed(0)
-    norm = MinMaxNormalizer([0.55, -0.05, 0.11, -1.6, 0.0, -1], [0.65, 0.05, 0.15, 1.6, 0.08, 1])
-    policy = SculptDiffPolicy(PolicyConfig.from_dict({**TINY, "goal_encoder": "separate"}), norm)
+    with pytest.raises(PolicyConfigError, match="goal_encoder: must be one of shared, separate"):
+        config_from_dict({**TINY, "goal_encoder": "twin"})
+    policy = tiny_policy(goal_encoder="separate")
     assert tiny_policy().goal_encoder is None               # the paper's: one shared encoder
     s = torch.rand(3, 128, 3) * 0.05 + 0.1
     policy.loss(s, s.flip(0), torch.zeros(3, 6), torch.rand(3, 4, 6) * 2 - 1).backward()
@@ -239,61 +226,35 @@ def test_separate_goal_encoder_is_trained_and_saved(tmp_path):
         torch.testing.assert_close(a, b)
 
 
-def toy_demos(n_demos=2, steps=3, seed=0):
-    """States that differ (a block growing along x) with one distinct action per state."""
-    rng = np.random.default_rng(seed)
-    demos = []
-    for d in range(n_demos):
-        states = []
-        for j in range(steps + 1):
-            half = np.array([0.02 + 0.006 * j, 0.02, 0.015 + 0.004 * d])
-            states.append((rng.uniform(-half, half, (256, 3)) + [0.6, 0.0, 0.125])
-                          .astype(np.float32))
-        actions = np.array([[0.6 + 0.01 * (j - 1), 0.02 * d, 0.12, 0.4 * (j - 1), 0.02 + 0.01 * j]
-                            for j in range(steps)])
-        demos.append(Demo("Toy", "Train", f"Trajectory{d}", np.stack(states), actions,
-                          states[-1]))
-    return demos
+STEPS_TO_OVERFIT = 900
 
 
 def test_tiny_model_overfits_a_few_demos(tmp_path):
     demos = toy_demos()
-    cfg = {"policy": TINY, "train": {"batch_size": 16, "lr": 1e-3, "weight_decay": 1e-6,
-                                     "warmup_steps": 20, "steps": 1500, "ema_power": 0.75,
-                                     "val_every": 1500, "save_every": 1500, "seed": 0,
-                                     "final_state": True}}
-    # No rotation augmentation for the overfit check: DemoDataset(augment=False) via Test split.
-    for d in demos:
-        d.split = "Train"
-    import sculpt_policy.train as tr
-    orig = tr.DemoDataset
-
-    def no_aug(*a, **k):
-        k["augment"] = False
-        return orig(*a, **k)
-    tr.DemoDataset = no_aug
-    try:
-        summary = train(cfg, "toy", tmp_path / "ckpt", device="cpu", progress=False,
-                        demos=demos)
-    finally:
-        tr.DemoDataset = orig
+    steps = STEPS_TO_OVERFIT
+    # No augmentation: every sample's points drawn once, so there is something to overfit.
+    cfg = {"policy": TINY, "train": {"batch_size": 16, "lr": 1.5e-3, "weight_decay": 1e-6,
+                                     "warmup_steps": 20, "steps": steps, "ema_power": 0.75,
+                                     "val_every": steps, "save_every": steps, "seed": 0,
+                                     "final_state": True, "augment": False}}
+    summary = train(cfg, "toy", tmp_path / "ckpt", device="cpu", progress=False, demos=demos)
     assert summary["loss"] < 0.05, summary
-    pred = CheckpointPredictor(tmp_path / "ckpt")
+    pred = CheckpointPredictor(tmp_path / "ckpt", sampler="ddpm")
     errors = []
     for d in demos:
         for j in range(len(d.actions)):
             prev = d.actions[j - 1] if j else None
-            p = pred.predict(d.states[j], d.goal, prev, seed=1, sampler="ddpm")
+            p = pred.predict(d.states[j], d.goal, prev, seed=1)
             errors.append(np.abs(p.chunk[0, :5] - d.actions[j])[[0, 1, 4]].max())
     # With the reference sampler (DDPM-100) the first action of every demonstrated state is
     # reproduced within 1.5 cm on x, y and width (measured here: 0.3-14 mm, median ~4 mm).
     assert max(errors) < 0.015 and np.median(errors) < 0.007, errors
     # final_state: at each finished shape the policy says done, with no grasp left.
     for d in demos:
-        p = pred.predict(d.states[-1], d.goal, d.actions[-1], seed=1, sampler="ddpm")
+        p = pred.predict(d.states[-1], d.goal, d.actions[-1], seed=1)
         assert p.done and len(p.grasps) == 0, p.chunk
     log = (tmp_path / "ckpt" / "train_log.csv").read_text().splitlines()
-    assert log[0] == "step,loss,val_loss,lr,seconds" and len(log) == 1501
+    assert log[0] == "step,loss,val_loss,lr,seconds" and len(log) == steps + 1
     # The offline probes (sculpt-probe-policy) of the demonstrations in the authors' layout,
     # demo 1 held out: the overfit policy's first yaws are the demonstrated ones, it follows
     # its goal, and it stops at the finished shape and nowhere before.
@@ -349,8 +310,8 @@ def test_checkpoint_save_load_gives_identical_predictions(tmp_path):
 
 
 def test_official_pointbert_checkpoint_layout_loads(tmp_path):
-    enc = PointBERT(EncoderConfig(**TINY["encoder"]))
-    other = PointBERT(EncoderConfig(**TINY["encoder"]))
+    enc = PointBERT(config_from_dict(TINY).encoder)
+    other = PointBERT(config_from_dict(TINY).encoder)
     weights = {f"module.transformer_q.{k}": v.clone() + 1.0 for k, v in
                other.state_dict().items() if not k.startswith("head.")}
     weights["module.transformer_q.cls_head_finetune.0.weight"] = torch.zeros(3)
@@ -388,25 +349,51 @@ def test_dataset_items_are_normalised_and_augmented():
 
 
 def test_act_style_latent_reads_no_cloud_unless_configured():
-    # act_cvae_input actions (the original ACT's): z is inferred from the previous action and
+    # cvae_input actions (the original ACT's): z is inferred from the previous action and
     # the demonstrated chunk only, so the KL term cannot reach the point-cloud encoder.
-    from sculpt_policy.act import ACTPolicy
-    norm = MinMaxNormalizer([0.55, -0.05, 0.11, -1.6, 0.0, -1], [0.65, 0.05, 0.15, 1.6, 0.08, 1])
     block = torch.rand(2, 128, 3) * 0.05 + torch.tensor([0.6, 0, 0.12])
     other = torch.rand(2, 128, 3) * 0.03 + torch.tensor([0.6, 0, 0.12])
     acts, prev = torch.rand(2, 4, 6) * 2 - 1, torch.zeros(2, 6)
     moved = {}
     for reads in ("actions", "observation"):
         torch.manual_seed(0)
-        act = ACTPolicy(PolicyConfig.from_dict({**TINY, "kind": "act", "act_dim": 32,
-                                                "act_latent": 8, "act_cvae_input": reads}),
-                        norm).eval()
+        act = build_policy(config_from_dict({**TINY_ACT, "cvae_input": reads}), NORM).eval()
         with torch.no_grad():
             mu = [act.style_latent(act._obs_tokens(c, c, prev), acts)[0] for c in (block, other)]
         moved[reads] = (mu[0] - mu[1]).abs().max().item()
     assert moved["actions"] == 0 and moved["observation"] > 1e-4, moved
-    with pytest.raises(ValueError, match="act_cvae_input"):
-        PolicyConfig.from_dict({**TINY, "act_cvae_input": "clouds"})
-    # checkpoints written before the option were trained with the clouds in the CVAE
-    from sculpt_policy.policy_config import CHECKPOINT_DEFAULTS
-    assert PolicyConfig.from_dict(dict(TINY), CHECKPOINT_DEFAULTS).act_cvae_input == "observation"
+    with pytest.raises(PolicyConfigError, match="cvae_input: must be one of"):
+        config_from_dict({**TINY_ACT, "cvae_input": "clouds"})
+    # checkpoints written before the option were trained with the clouds in the CVAE, and
+    # named ACT's fields act_*
+    legacy = {**{k: v for k, v in TINY_ACT.items() if k not in ("dim_model", "cvae_input")},
+              "act_dim": 32, **{k: TINY[k] for k in ("down_dims", "train_steps", "sampler")}}
+    assert config_from_dict(legacy, saved=True).cvae_input == "observation"
+    assert config_from_dict(legacy, saved=True).dim_model == 32
+    assert CHECKPOINT_DEFAULTS["cvae_input"] == "observation"
+
+
+MODELS = Path(__file__).resolve().parents[1] / "models"
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in MODELS.iterdir()
+                                        if (p / "config.json").is_file()))
+def test_every_shipped_checkpoint_loads_as_its_kind_and_answers(name):
+    """The checkpoints in models/ were written before the per-kind configs (every kind's keys
+    in one config.json, ACT's named act_*): each loads into its kind's validated config and
+    answers one prediction (one denoising pass, to keep it fast)."""
+    from sculpt_core.cell_config import load_cell
+    from sculpt_policy.synthetic import synthetic_clouds
+    saved = json.loads((MODELS / name / "config.json").read_text())["policy"]
+    predictor = CheckpointPredictor(MODELS / name)
+    cfg = predictor.policy.cfg
+    assert cfg.kind == saved.get("kind", "diffusion") and cfg.name == saved["name"]
+    assert cfg.num_points == saved["num_points"] and cfg.horizon == saved["horizon"]
+    if cfg.kind == "diffusion":
+        assert isinstance(cfg, DiffusionConfig) and cfg.consensus == saved.get("consensus", 1)
+        predictor = predictor.with_sampling(sampler="ddim", steps=1, consensus=1)
+    else:
+        assert cfg.dim_model == saved["act_dim"] and cfg.cvae_input == saved["act_cvae_input"]
+    state, goal = synthetic_clouds(0, load_cell())
+    prediction = predictor.predict(state, goal, None, seed=1)
+    assert prediction.chunk.shape == (cfg.horizon, 6) and np.isfinite(prediction.chunk).all()

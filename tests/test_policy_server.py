@@ -6,16 +6,13 @@ from sensor_msgs.msg import PointField
 from sculpt_msgs.srv import PredictGrasps
 from visualization_msgs.msg import MarkerArray
 
-from ros_harness import REPO, node_command
-from sculpt_msgs_py.cell_config import load_cell
+from helpers.ros_harness import REPO, node_command
+from sculpt_core.cell_config import load_cell
 from sculpt_msgs_py.grasp import grasp_to_vector, vector_to_grasp
 from sculpt_msgs_py.point_cloud2 import arrays_to_cloud, cloud_to_arrays
-from sculpt_policy.checkpoint import save_checkpoint
 from sculpt_policy.normalizer import MinMaxNormalizer
-from sculpt_policy.policy import SculptDiffPolicy
-from sculpt_policy.policy_config import PolicyConfig
 
-from test_policy import TINY
+from helpers.tiny import tiny_checkpoint as make_tiny_checkpoint
 
 pytestmark = pytest.mark.ros
 
@@ -24,8 +21,7 @@ pytestmark = pytest.mark.ros
 def tiny_checkpoint(tmp_path):
     norm = MinMaxNormalizer([0.52, -0.08, 0.117, -1.57, 0.004, -1],
                             [0.68, 0.08, 0.2, 1.57, 0.08, 1])
-    return save_checkpoint(tmp_path / "tiny", SculptDiffPolicy(PolicyConfig.from_dict(TINY),
-                                                               norm))
+    return make_tiny_checkpoint(tmp_path / "tiny", normalizer=norm)
 
 
 def arrays_to_cloud_points(msg):

@@ -1,15 +1,12 @@
 """Simulated cell library: voxel (smoke-test) clay, virtual cameras + perception on the MPM
-clay, the expert on it, motion plans."""
+clay, the expert's plans (on the MPM clay: test_mpm.py)."""
 import math
 
 import numpy as np
 import pytest
 
-from sculpt_msgs_py.cell_config import load_cell
-from sculpt_msgs_py.goals import load_goal
-from sculpt_policy.metrics import chamfer
-from sculpt_robot.motion import (PHASES, GraspRejected, abort_plan, plan_grasp, release_plan,
-                                 safe_height)
+from sculpt_core.cell_config import load_cell
+from sculpt_core.metrics import chamfer
 from sculpt_sim.clay import make_clay
 from sculpt_sim.expert import SHAPES, demonstration
 from sculpt_sim.simulated_cell import SimulatedCell
@@ -76,19 +73,6 @@ def test_cameras_and_perception_recover_the_simulated_clay(cell):
     assert chamfer(seen, truth) < 0.006
 
 
-def test_expert_reaches_its_goals(cell):
-    sim = SimulatedCell(cell, seed=2)
-    rng = np.random.default_rng(5)
-    for shape in SHAPES:
-        sim.reset(2)
-        goal = load_goal(shape)
-        start = chamfer(sim.observe(mode="truth"), goal)
-        for g in demonstration(shape, cell.stage.centre, cell.stage.top_z, rng):
-            sim.grasp(g)
-        end = chamfer(sim.observe(mode="truth"), goal)
-        assert end < 0.009 and end < 0.6 * start, (shape, start, end)
-
-
 def test_goals_are_the_medoids_of_the_experts_results(tmp_path):
     from sculpt_sim.demo_generator import make_goals, medoid
     clouds = [np.zeros((4, 3)), np.full((4, 3), 0.01), np.full((4, 3), 0.012)]
@@ -106,7 +90,7 @@ def test_demonstrations_vary_but_stay_valid(cell):
     b = demonstration("cone", cell.stage.centre, cell.stage.top_z, np.random.default_rng(2))
     assert not np.allclose(a, b)
     for g in np.concatenate([a, b]):
-        plan_grasp(g, cell)        # inside the workspace
+        cell.workspace.check_grasp(g)        # inside the workspace
     # --fixed-order: the canonical order in every demonstration, only the jitter varies;
     # shuffled, X starts at +45 and at -45 deg among a few seeds.
     canonical = demonstration("x", cell.stage.centre, cell.stage.top_z, None)
@@ -123,41 +107,3 @@ def test_demonstrations_vary_but_stay_valid(cell):
     assert {45, -45} <= firsts, firsts
 
 
-def test_grasp_plan_phases_poses_and_limits(cell):
-    limits = cell.workspace
-    g = [0.6, 0.01, 0.13, 0.4, 0.03]
-    plan = plan_grasp(g, cell, speed_scale=0.5)
-    phases = [s.phase for s in plan]
-    assert [p for i, p in enumerate(phases) if i == 0 or phases[i - 1] != p] == list(PHASES)
-    above = plan[1].pose
-    assert above[:2] == (0.6, 0.01) and above[2] == pytest.approx(0.13 + limits.clearance)
-    assert above[3] == pytest.approx(0.4)
-    assert plan[2].pose[2] == 0.13 and plan[3].command == "grasp" and plan[3].width == 0.03
-    assert plan[3].force == limits.force and plan[4].duration == limits.hold_time
-    assert plan[5].width == cell.gripper.max_opening
-    assert plan[-1].pose[:3] == tuple(cell.observation_pose)
-    assert plan[1].speed == pytest.approx(limits.max_speed * 0.5)
-    for bad, name in [([0.9, 0, 0.13, 0, 0.03], "x="), ([0.6, 0, 0.05, 0, 0.03], "z="),
-                      ([0.6, 0, 0.13, 0, 0.2], "width="), ([0.6, 0, np.nan, 0, 0.03],
-                                                            "non-finite")]:
-        with pytest.raises(GraspRejected, match=name):
-            plan_grasp(bad, cell)
-    with pytest.raises(GraspRejected, match="speed_scale"):
-        plan_grasp(g, cell, speed_scale=2.0)
-    abort = abort_plan((0.6, 0.0, 0.13, 0.2), cell)
-    assert abort[0].command == "fingers" and abort[0].width == cell.gripper.max_opening
-    assert abort[1].pose[2] == pytest.approx(0.13 + limits.clearance)
-
-
-def test_plan_from_a_hand_left_in_the_clay_opens_and_lifts_straight_up_first(cell):
-    left = (0.58, -0.01, 0.12, 0.7)           # a driver died mid-squeeze here
-    plan = plan_grasp([0.6, 0.01, 0.13, 0.4, 0.03], cell, start_pose=left)
-    assert plan[0].command == "fingers" and plan[0].width == cell.gripper.max_opening
-    assert plan[1].command == "move" and plan[1].pose == (0.58, -0.01, safe_height(cell), 0.7)
-    assert plan[2:] == plan_grasp([0.6, 0.01, 0.13, 0.4, 0.03], cell)
-    up_high = (*cell.observation_pose, 0.0)
-    assert plan_grasp([0.6, 0.01, 0.13, 0.4, 0.03], cell, start_pose=up_high) == \
-        plan_grasp([0.6, 0.01, 0.13, 0.4, 0.03], cell)
-    release = release_plan((0.6, 0.0, 0.13, 0.2), cell)
-    assert [s.command for s in release] == ["fingers", "move"]
-    assert release[1].pose == pytest.approx((0.6, 0.0, 0.13 + cell.workspace.clearance, 0.2))

@@ -1,15 +1,14 @@
 """Kinesthetic teaching: the per-grasp state machine (sculpt_robot.teach) on a real episode
-recorder, and the teach node recording demonstrations that a scripted operator gives the
-simulated cell (fake_hardware + cloud_fusion + teach + sculpt-teach-operator)."""
-import json
+recorder, and the same session observing a simulated Franka through the franky backend. (The
+teach node recording demonstrations that a scripted operator gives the simulated cell is the
+data loop's first step: tests/test_data_loop.py.)"""
 import math
-import subprocess
 import time
 
 import numpy as np
 import pytest
 
-from ros_harness import REPO, SMOKE_CLAY, VENV_BIN, node_command
+from helpers.ros_harness import REPO
 from sculpt_msgs_py.grasp import grasp_to_vector
 from sculpt_msgs_py.point_cloud2 import arrays_to_cloud, cloud_to_arrays
 from sculpt_robot.bag import episode_states, is_finished
@@ -200,80 +199,9 @@ def yaw_difference(a, b):
     return abs(math.remainder(a - b, math.pi))
 
 
-@pytest.mark.ros
-def test_two_demonstrations_taught_in_the_simulated_cell(launch, ros_domain, tmp_path):
-    _, env = ros_domain
-    record_dir = tmp_path / "demos"
-    launch(node_command("fake_hardware", params=CONFIG / "fake_hardware.yaml", ros_args=SMOKE_CLAY))
-    launch(node_command("cloud_fusion", params=CONFIG / "cloud_fusion.yaml"))
-    teach = launch(node_command("teach", params=CONFIG / "teach.yaml", ros_args=[
-        "-p", f"record_dir:={record_dir}", "-p", "shape:=x"]))
-    report = tmp_path / "operator.json"
-    t0 = time.monotonic()
-    operator = subprocess.run(
-        [str(VENV_BIN / "sculpt-teach-operator"), "--shape", "x", "--demos", "2", "--grasps",
-         "2", "--seed", "3", "--timeout", "120", "--out", str(report)],
-        env=env, capture_output=True, text=True, timeout=400)
-    elapsed = time.monotonic() - t0
-    assert operator.returncode == 0, operator.stdout + operator.stderr + teach.output()[-3000:]
-    print(operator.stdout.strip(), f"(operator run {elapsed:.1f} s)")
-    demos = json.loads(report.read_text())["demos"]
-    episodes = sorted(p for p in record_dir.iterdir() if p.is_dir())
-    assert len(demos) == 2 and len(episodes) == 2
-    cameras = [f"/cam{i}/cam{i}/depth/color/points" for i in range(1, 5)]
-    latencies = []
-    for demo, path in zip(demos, episodes):
-        assert is_finished(path) and path.name.startswith("x_")
-        states, goal = episode_states(path, cameras)
-        assert len(states) == 3                          # before, after each of 2 grasps
-        assert all(s["fused"] is not None and set(s["cameras"]) == set(cameras)
-                   for s in states)
-        grasps = [grasp_to_vector(s["grasp_after"]) for s in states[:-1]]
-        assert states[-1]["grasp_after"] is None
-        for got, executed, planned in zip(grasps, demo["executed"], demo["planned"]):
-            # The bag holds what the arm did (measured), which is what the expert planned.
-            np.testing.assert_allclose(got[:3], executed[:3], atol=1e-4)
-            assert yaw_difference(got[3], executed[3]) < 1e-3
-            assert got[4] == pytest.approx(executed[4], abs=1e-4)
-            np.testing.assert_allclose(got[[0, 1, 2, 4]], np.array(planned)[[0, 1, 2, 4]],
-                                       atol=1e-3)
-            assert yaw_difference(got[3], planned[3]) < math.radians(0.5)
-        np.testing.assert_allclose(grasps, demo["recorded"], atol=1e-9)
-        # Each squeeze changed the clay, and the goal is the final state.
-        xyz = [cloud_to_arrays(s["fused"], False).xyz for s in states]
-        for before, after in zip(xyz, xyz[1:]):
-            assert before.shape != after.shape or not np.allclose(before, after)
-        np.testing.assert_array_equal(cloud_to_arrays(goal, False).xyz, xyz[-1])
-        latencies += demo["latency_s"]
-    # Demonstration 2 starts from a fresh block, not from where demonstration 1 ended.
-    first_end = cloud_to_arrays(episode_states(episodes[0], [])[0][-1]["fused"], False).xyz
-    second_start = cloud_to_arrays(episode_states(episodes[1], [])[0][0]["fused"], False).xyz
-    assert first_end.shape != second_start.shape or not np.allclose(first_end, second_start)
-    print(f"per-grasp latency, release -> grasp and cloud after recorded (operator's cue): "
-          f"mean {1000 * np.mean(latencies):.0f} ms, max {1000 * max(latencies):.0f} ms "
-          f"over {len(latencies)} grasps")
-    node_log = [line for line in teach.output().splitlines() if "after the release" in line]
-    assert len(node_log) == 4, teach.output()[-3000:]
-    print("teach node:", *(line.split("]: ")[-1] for line in node_log), sep="\n  ")
-    # The episodes are training data: sculpt-dataset from-bags reads them back as demos.
-    from sculpt_policy.demo_files import read_demos
-    dataset = tmp_path / "dataset"
-    convert = subprocess.run([str(VENV_BIN / "sculpt-dataset"), "from-bags", *map(str, episodes),
-                              "--out", str(dataset), "--shape", "x"],
-                             env=env, capture_output=True, text=True, timeout=120)
-    assert convert.returncode == 0, convert.stdout + convert.stderr
-    read = sorted(read_demos(dataset, test_fraction=0.5), key=lambda d: d.name)
-    assert len(read) == 2
-    for got, demo in zip(read, demos):
-        assert got.states.shape[0] == 3
-        np.testing.assert_allclose(got.actions[:, [0, 1, 2, 4]],
-                                   np.array(demo["recorded"])[:, [0, 1, 2, 4]], atol=1e-6)
-        assert max(yaw_difference(a, b) for a, b in
-                   zip(got.actions[:, 3], np.array(demo["recorded"])[:, 3])) < 1e-5
-
-
 # --- the franky path: the same session observing a (simulated) Franka --------------------------
 
+@pytest.mark.xdist_group("franky")       # franky-sim's fixed ports: one robot at a time
 def test_session_observes_a_franka_through_the_franky_backend(tmp_path):
     """franky-sim stands in for the arm; a thread drives it where the operator's hands would
     (hand-guiding itself cannot be simulated), the session sees only the backend's read-back
@@ -282,6 +210,7 @@ def test_session_observes_a_franka_through_the_franky_backend(tmp_path):
     pytest.importorskip("franky_sim", reason="needs franky-sim")
     import threading
     from helpers.franky_sim import SLOWDOWN, FrankySim
+    from sculpt_core.arm import HandPose
     from sculpt_robot.franky_backend import FrankyBackend
     target = (0.55, 0.05, 0.20, 0.4, 0.03)
     safe = (0.55, 0.05, 0.32, 0.4)
@@ -290,7 +219,7 @@ def test_session_observes_a_franka_through_the_franky_backend(tmp_path):
                                 max_opening=0.08, tcp_from_flange=(0.0, 0.0, 0.1034),
                                 z_floor=0.11, realtime_config="ignore", home_gripper=True)
         try:
-            backend.command("move", safe, speed=0.1)
+            backend.move(HandPose(*safe), 0.1)
             cell = Cell()
             s = session(tmp_path, cell, clear_z=0.30)
             s.start("x", cell.clock())
@@ -298,11 +227,11 @@ def test_session_observes_a_franka_through_the_franky_backend(tmp_path):
 
             def operator():
                 try:
-                    backend.command("move", target[:4], speed=0.1)
-                    backend.command("grasp", width=target[4], speed=0.05, force=20.0)
+                    backend.move(HandPose(*target[:4]), 0.1)
+                    backend.set_width(target[4], 0.05)          # the squeeze
                     time.sleep(0.5)
-                    backend.command("fingers", width=0.08, speed=0.05)
-                    backend.command("move", safe, speed=0.1)
+                    backend.set_width(0.08, 0.05)
+                    backend.move(HandPose(*safe), 0.1)
                 finally:
                     done.set()
             thread = threading.Thread(target=operator, daemon=True)
@@ -310,8 +239,8 @@ def test_session_observes_a_franka_through_the_franky_backend(tmp_path):
             after_done = 0
             while after_done < 3:               # until the operator is done, and 3 more
                 after_done += done.is_set()
-                pose, width = backend.command("state")
-                got = s.observe(ArmSample(cell.clock(), tuple(pose), width))
+                state = backend.state()
+                got = s.observe(ArmSample(cell.clock(), state.pose.as_tuple(), state.width))
                 recorded += [got] if got else []
                 time.sleep(0.05)
             thread.join(30)

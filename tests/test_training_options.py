@@ -1,5 +1,5 @@
-"""Training fidelity options (issue 14, item 4): Point-BERT pretrained weights, the authors'
-fixed normaliser, the authors' first-step previous action, and the per-policy sampler."""
+"""Training fidelity options: Point-BERT pretrained weights, the authors' fixed normaliser,
+the authors' first-step previous action, fine-tuning, and the per-policy sampler."""
 import json
 import math
 from pathlib import Path
@@ -11,28 +11,24 @@ import torch
 from sculpt_policy.checkpoint import load_checkpoint, save_checkpoint
 from sculpt_policy.checkpoint_predictor import densest_index, densest_mode
 from sculpt_policy.conditioning import normalise_previous
-from sculpt_policy.demo_files import Demo, write_demo
-from sculpt_policy.models import build_policy
+from sculpt_core.demo_files import Demo, write_demo
 from sculpt_policy.normalizer import (OFFICIAL_HIGH, OFFICIAL_LOW, MinMaxNormalizer,
                                       check_within, official_normalizer)
-from sculpt_policy.pointbert import (EncoderConfig, PointBERT, load_pointbert_checkpoint,
-                                     map_pointbert_keys)
-from sculpt_policy.policy import SculptDiffPolicy
-from sculpt_policy.policy_config import PolicyConfig
+from sculpt_policy.pointbert import PointBERT, load_pointbert_checkpoint, map_pointbert_keys
+from sculpt_policy.policies import PolicyConfigError, build_policy, config_from_dict
 from sculpt_policy.registry import make_predictor, split_spec_options
-from sculpt_policy.train import load_config
 from sculpt_policy.train import main as train_main
 from sculpt_policy.train import make_normalizer
+from sculpt_policy.train_config import TrainConfigError, load_config
 from sculpt_policy.training_samples import DemoDataset
 
+from helpers import tiny
+
 REPO = Path(__file__).resolve().parents[1]
-TINY = {"name": "tiny", "num_points": 128, "horizon": 4,
-        "encoder": {"num_group": 8, "group_size": 16, "encoder_dims": 32,
-                    "pointnet_dims": [16, 32, 32], "trans_dim": 32, "depth": 2,
-                    "num_heads": 2, "head_dims": [64, 32], "drop_path": 0.0},
-        "down_dims": [32, 64], "kernel_size": 3, "n_groups": 4, "step_embed_dim": 16,
-        "train_steps": 20, "sampler": "ddim", "inference_steps": 5, "cloud_scale": 0.1}
-CENTRE = (0.6, 0.0)
+# The tiny policy with two transformer blocks (Point-BERT blocks.1 loads) and 20 train steps.
+TINY = {**tiny.TINY, "encoder": {**tiny.TINY["encoder"], "depth": 2}, "train_steps": 20,
+        "inference_steps": 5}
+CENTRE = tiny.CENTRE
 
 
 # --- Point-BERT: a synthetic checkpoint with the official key names -----------------------
@@ -108,7 +104,7 @@ def test_official_key_names_map_to_the_query_encoder():
 def test_pointbert_checkpoint_loads_every_matching_tensor(tmp_path, capsys):
     ckpt = official_checkpoint(TINY["encoder"])
     torch.save(ckpt, tmp_path / "Point-BERT.pth")
-    enc = PointBERT(EncoderConfig(**TINY["encoder"]))
+    enc = PointBERT(config_from_dict(TINY).encoder)
     report = load_pointbert_checkpoint(enc, tmp_path / "Point-BERT.pth")
     base = ckpt["base_model"]
     for name, value in enc.state_dict().items():
@@ -124,7 +120,7 @@ def test_pointbert_checkpoint_loads_every_matching_tensor(tmp_path, capsys):
 def test_paper_sized_checkpoint_into_compact_encoder_reports_shape_mismatches(tmp_path):
     ckpt = official_checkpoint(TINY["encoder"], trans_dim=384, encoder_dims=256, depth=2)
     torch.save(ckpt, tmp_path / "Point-BERT.pth")
-    enc = PointBERT(EncoderConfig(**TINY["encoder"]))
+    enc = PointBERT(config_from_dict(TINY).encoder)
     report = load_pointbert_checkpoint(enc, tmp_path / "Point-BERT.pth")
     # Only the shape-independent first layer of the positional embedding fits (3 -> 128),
     # and the BatchNorm step counters (scalars).
@@ -210,7 +206,7 @@ def condition_seen_by_noise_net(predictor, previous=None):
 def test_inference_first_step_home_pose_and_old_checkpoints_keep_zeros(tmp_path):
     torch.manual_seed(0)
     norm = official_normalizer()
-    path = save_checkpoint(tmp_path / "new", SculptDiffPolicy(PolicyConfig.from_dict(TINY), norm))
+    path = save_checkpoint(tmp_path / "new", build_policy(config_from_dict(TINY), norm))
     new = make_predictor(str(path))
     assert new.policy.cfg.first_previous == "home"
     _, prev = condition_seen_by_noise_net(new)
@@ -232,8 +228,7 @@ def test_inference_first_step_home_pose_and_old_checkpoints_keep_zeros(tmp_path)
 
 def test_spec_sampler_and_steps_set_the_denoising_steps_run(tmp_path):
     torch.manual_seed(0)
-    path = save_checkpoint(tmp_path / "tiny", SculptDiffPolicy(PolicyConfig.from_dict(TINY),
-                                                               official_normalizer()))
+    path = tiny.tiny_checkpoint(tmp_path / "tiny", config=TINY)
     runs = {"": 5, "?sampler=ddim&steps=3": 3, "?steps=7": 7, "?sampler=ddpm": 20,
             "?sampler=ddpm&steps=20": 20, "?sampler=ddim": 5}
     for options, calls in runs.items():
@@ -258,8 +253,7 @@ def test_spec_sampler_and_steps_set_the_denoising_steps_run(tmp_path):
 
 def test_consensus_executes_the_chunk_in_the_densest_mode_of_k_samples(tmp_path):
     torch.manual_seed(0)
-    path = save_checkpoint(tmp_path / "tiny", SculptDiffPolicy(PolicyConfig.from_dict(TINY),
-                                                               official_normalizer()))
+    path = tiny.tiny_checkpoint(tmp_path / "tiny", config=TINY)
     state = np.random.default_rng(1).normal(0, 0.01, (300, 3)) + [0.63, 0.0, 0.13]
     plain, one = make_predictor(str(path)), make_predictor(f"{path}?consensus=1")
     np.testing.assert_array_equal(plain.predict(state, state, seed=3).chunk,
@@ -309,23 +303,22 @@ def test_consensus_executes_the_chunk_in_the_densest_mode_of_k_samples(tmp_path)
     for options, message in bad.items():
         with pytest.raises(ValueError, match=message):
             make_predictor(f"{path}{options}")
-    act = dict(TINY, kind="act", act_dim=32, act_layers=1, act_heads=2, act_latent=8)
-    act_path = save_checkpoint(tmp_path / "act", build_policy(PolicyConfig.from_dict(act),
+    act = {**tiny.TINY_ACT, "encoder": TINY["encoder"]}
+    act_path = save_checkpoint(tmp_path / "act", build_policy(config_from_dict(act),
                                                               official_normalizer()))
     with pytest.raises(ValueError, match="consensus needs a diffusion checkpoint"):
         make_predictor(f"{act_path}?consensus=3")
     with pytest.raises(ValueError, match="pick=mode_mean needs a diffusion checkpoint"):
         make_predictor(f"{act_path}?pick=mode_mean")
-    with pytest.raises(ValueError, match="consensus=3 needs kind diffusion"):
-        PolicyConfig.from_dict(dict(act, consensus=3))
+    with pytest.raises(PolicyConfigError, match="policy.consensus: unknown key"):
+        config_from_dict(dict(act, consensus=3))          # ACT has no sampler to run 3 times
 
 
 def test_consensus_is_the_checkpoints_default_and_a_spec_overrides_it(tmp_path):
     """config.json's consensus is what a plain spec runs; a checkpoint written before the
     option (no key) runs one sample; ?consensus=K overrides either."""
     torch.manual_seed(0)
-    path = save_checkpoint(tmp_path / "tiny", SculptDiffPolicy(
-        PolicyConfig.from_dict(dict(TINY, consensus=4)), official_normalizer()))
+    path = tiny.tiny_checkpoint(tmp_path / "tiny", config=TINY, consensus=4)
     assert json.loads((path / "config.json").read_text())["policy"]["consensus"] == 4
     assert make_predictor(str(path)).consensus == 4
     assert make_predictor(f"{path}?consensus=1").consensus == 1
@@ -335,8 +328,9 @@ def test_consensus_is_the_checkpoints_default_and_a_spec_overrides_it(tmp_path):
     assert make_predictor(str(path)).consensus == 1
     assert make_predictor(f"{path}?consensus=6").consensus == 6
     for bad in (0, -2, 2.5, True):
-        with pytest.raises(ValueError, match="consensus must be a whole number"):
-            PolicyConfig.from_dict(dict(TINY, consensus=bad))
+        with pytest.raises(PolicyConfigError,
+                           match="policy.consensus: (must be >= 1|expected an integer)"):
+            config_from_dict(dict(TINY, consensus=bad))
     # The shipped multi-goal checkpoint runs what sculpt-train writes from compact.yaml.
     shipped = load_config("policy/compact.yaml")["policy"]["consensus"]
     assert shipped == 8
@@ -391,15 +385,15 @@ def test_sculpt_train_from_pointbert_with_official_normalizer(tmp_path, capsys):
 
 @pytest.mark.ros
 def test_policy_server_serves_one_checkpoint_with_two_samplers(launch, ros_client, tmp_path):
-    from ros_harness import REPO, node_command
+    from helpers.ros_harness import REPO, node_command
     from sculpt_msgs.srv import PredictGrasps
     from sculpt_msgs_py.point_cloud2 import arrays_to_cloud
 
     torch.manual_seed(0)
     inside_workspace = MinMaxNormalizer([0.52, -0.08, 0.117, -1.57, 0.004, -1],
                                         [0.68, 0.08, 0.2, 1.57, 0.08, 1])
-    path = save_checkpoint(tmp_path / "tiny", SculptDiffPolicy(PolicyConfig.from_dict(TINY),
-                                                               inside_workspace))
+    path = save_checkpoint(tmp_path / "tiny", build_policy(config_from_dict(TINY),
+                                                           inside_workspace))
     server = launch(node_command(
         "policy_server", params=REPO / "config" / "policy_server.yaml",
         ros_args=["-p", f"policies:=['fast={path}?sampler=ddim&steps=2', "
@@ -457,8 +451,9 @@ def test_sculpt_train_init_from_fine_tunes_in_the_source_checkpoints_ranges(tmp_
                            "--set", "policy.horizon=8"])
     with pytest.raises(FileNotFoundError, match="not a checkpoint directory"):
         train_main(base + ["--out", str(tmp_path / "none"), "--init-from", str(data)])
-    # Point-BERT weights would land on the encoder being fine-tuned: refused, not silently.
-    with pytest.raises(ValueError, match="--pointbert .*: give one"):
+    # Point-BERT weights would land on the encoder being fine-tuned: refused, not silently,
+    # when the config is read (before any demonstration is).
+    with pytest.raises(TrainConfigError, match="--pointbert .*: give one"):
         train_main(base + ["--out", str(tmp_path / "pb"), "--init-from", str(tmp_path / "source"),
                            "--pointbert", str(tmp_path / "Point-BERT.pth")])
     assert not (tmp_path / "pb" / "config.json").exists()
@@ -466,7 +461,7 @@ def test_sculpt_train_init_from_fine_tunes_in_the_source_checkpoints_ranges(tmp_
 
 def test_resume_keeps_the_conditioning_a_run_was_trained_with(tmp_path):
     from sculpt_policy.train import resumed_config
-    pcfg = PolicyConfig.from_dict(TINY)                       # the default now: home
+    pcfg = config_from_dict(TINY)                       # the default now: home
     older = {k: v for k, v in pcfg.to_dict().items() if k != "first_previous"}
     (tmp_path / "config.json").write_text(json.dumps({"policy": older}))
     assert pcfg.first_previous == "home"

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Stands the workspace up from nothing: system packages, a virtual environment with ROS 2 Jazzy
-# from PyPI wheels, sculpt_msgs built into it, and the six Python packages installed editable.
+# from PyPI wheels, sculpt_msgs built into it, and the Python packages installed editable.
 # Idempotent: a second run with nothing changed only checks a stamp and exits in about a second.
 set -euo pipefail
 
@@ -8,7 +8,7 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 venv="${SCULPT_VENV:-$root/.venv}"
 stamp="$venv/.sculpt-setup-stamp"
-python_packages=(sculpt_msgs_py sculpt_perception sculpt_policy sculpt_robot sculpt_sim sculpt_eval)
+python_packages=(sculpt_core sculpt_msgs_py sculpt_perception sculpt_perception_tools sculpt_policy sculpt_robot sculpt_data sculpt_sim sculpt_eval sculpt_bringup)
 
 log() { printf '[setup] %s\n' "$*"; }
 

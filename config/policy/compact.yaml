@@ -10,13 +10,13 @@ policy:
   n_groups: 8
   step_embed_dim: 64
   train_steps: 100
-  # DDPM-100, the paper's sampler: measured on held-out demos, DDIM-10's chunks follow the
-  # initial noise more than the goal (docs/eval/levers.md); ?sampler=ddim&steps=10 is 3x faster.
+  # DDPM-100, the paper's sampler (DDIM-10's chunks follow their initial noise more than the
+  # goal: docs/eval/levers.md); ?sampler=ddim&steps=10 is the fast one.
   sampler: ddpm
   inference_steps: 10     # for sampler ddim only
   # 8 chunks sampled in one batch, the one in the densest mode executed: X's demonstrations
-  # start at +45 or -45 deg and one sample may pick between them (docs/eval/levers.md, stop 23:
-  # X 0.0110 instead of 0.0149 over 10 runs, at 2x the inference time). ?consensus=1: one sample.
+  # start at +45 or -45 deg and one sample may pick a yaw between them (docs/eval/levers.md);
+  # about twice the inference time of ?consensus=1 (one sample).
   consensus: 8
   cloud_scale: 0.1
 train:
@@ -24,8 +24,8 @@ train:
   lr: 1.0e-4
   weight_decay: 1.0e-6
   warmup_steps: 100
-  # The shipped models/compact: at 3000 (about 1000 per shape) it failed X; the validation loss and
-  # the rollouts stop improving at ~6000 (docs/eval/levers.md, after stop 28). ~90 min on one core.
+  # The shipped models/compact: the validation loss and the closed loop stop improving at
+  # ~6000 (docs/eval/levers.md). ~90 min on one core.
   steps: 7500
   ema_power: 0.75
   val_every: 250
@@ -36,7 +36,5 @@ train:
   rotation_deg: 0          # no rotation: the goals are fixed files (training_samples.py)
   yaw_cut: widest_gap      # yaw's wrap where no demonstrated yaw lies (normalizer.py)
   # m: x, y, z ranges narrower than this widen to it (normalizer.py); 0: plain min-max.
-  # 0.005 on single-goal Cone (its x, y vary by 1 mm) was within noise in closed loop
-  # (docs/eval/levers.md, after stop 27).
   min_position_span: 0.0
   shapes: [x, line, cone]

@@ -3,17 +3,17 @@
 <package format="3">
   <name>sculpt_bringup</name>
   <version>0.1.0</version>
-  <description>Launch files of the cell (ros2 launch sculpt_bringup sim_cell.launch.xml, real_cell.launch.xml, franky_sim_cell.launch.xml); the bringup command runs the same files.</description>
+  <description>Bringup of the real cell: real_cell.launch.xml, the cell's config/ (cell.yaml, node parameters, goals, policy presets, Fast DDS profile), and the bringup command that runs launch XML without ros2 launch.</description>
   <maintainer email="sculptdiff-cell@example.org">SculptDiff cell developers</maintainer>
   <license>MIT</license>
 
   <exec_depend>ros2launch</exec_depend>
-  <exec_depend>sculpt_msgs_py</exec_depend>
+  <exec_depend>sculpt_core</exec_depend>
   <exec_depend>sculpt_perception</exec_depend>
   <exec_depend>sculpt_policy</exec_depend>
   <exec_depend>sculpt_robot</exec_depend>
-  <exec_depend>sculpt_sim</exec_depend>
   <exec_depend>realsense2_camera</exec_depend>
+  <test_depend>python3-pytest</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -1,21 +1,23 @@
 import sys
 from pathlib import Path
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 package_name = "sculpt_bringup"
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent / "sculpt_msgs_py"))
+sys.path.insert(0, str(HERE.parent / "sculpt_core"))
 from share_files import repository_files  # noqa: E402  (a build helper, one copy)
 
 setup(
     name=package_name,
     version="0.1.0",
-    packages=[],
+    packages=find_packages(exclude=["test"]),
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        *repository_files(package_name, HERE, "launch", ("*.launch.xml",)),
+        # cell.yaml, node parameters, goals/, policy/, Fast DDS
+        *repository_files(package_name, HERE, "config"),
+        *repository_files(package_name, HERE, "launch", ("real_cell.launch.xml",)),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -23,4 +25,9 @@ setup(
     maintainer_email="sculptdiff-cell@example.org",
     description=open("package.xml").read().split("<description>")[1].split("</description>")[0],
     license="MIT",
+    entry_points={
+        "console_scripts": [
+            "bringup = sculpt_bringup.bringup:main",
+        ],
+    },
 )

@@ -3,16 +3,17 @@
 <package format="3">
   <name>sculpt_eval</name>
   <version>0.1.0</version>
-  <description>Evaluation of the policies and baselines in the simulated cell (library episodes and through the ROS graph), the demo, and the soak test.</description>
+  <description>Evaluation of policies and baselines in the simulated cell (sculpt-eval), the demo, the soak test and the data-scaling table.</description>
   <maintainer email="sculptdiff-cell@example.org">SculptDiff cell developers</maintainer>
   <license>MIT</license>
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sculpt_msgs</exec_depend>
   <exec_depend>sculpt_msgs_py</exec_depend>
+  <exec_depend>sculpt_core</exec_depend>
   <exec_depend>sculpt_perception</exec_depend>
+  <exec_depend>sculpt_perception_tools</exec_depend>
   <exec_depend>sculpt_policy</exec_depend>
-  <exec_depend>sculpt_robot</exec_depend>
   <exec_depend>sculpt_sim</exec_depend>
   <exec_depend>sculpt_bringup</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

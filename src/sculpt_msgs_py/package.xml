@@ -3,19 +3,20 @@
 <package format="3">
   <name>sculpt_msgs_py</name>
   <version>0.1.0</version>
-  <description>numpy codecs for sculpt_msgs and sensor_msgs/PointCloud2 (the one place where messages meet numpy).</description>
+  <description>The ROS layer every node shares: message codecs (PointCloud2, Grasp, diagnostics), node parameters from a schema, process plumbing, an action client of public rclpy API, the capture client.</description>
   <maintainer email="sculptdiff-cell@example.org">SculptDiff cell developers</maintainer>
   <license>MIT</license>
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sculpt_msgs</exec_depend>
+  <exec_depend>sculpt_core</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>action_msgs</exec_depend>
   <exec_depend>unique_identifier_msgs</exec_depend>
-  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

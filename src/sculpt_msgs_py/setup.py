@@ -5,9 +5,8 @@ from setuptools import find_packages, setup
 
 package_name = "sculpt_msgs_py"
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(HERE.parent / "sculpt_core"))
 from share_files import repository_files  # noqa: E402  (a build helper, one copy)
-
 
 setup(
     name=package_name,
@@ -16,8 +15,6 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        # cell.yaml, node parameters, goals/, policy/, Fast DDS
-        *repository_files(package_name, HERE, "config"),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

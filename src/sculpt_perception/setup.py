@@ -1,6 +1,12 @@
+import sys
+from pathlib import Path
+
 from setuptools import find_packages, setup
 
 package_name = "sculpt_perception"
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "sculpt_core"))
+from share_files import repository_files  # noqa: E402  (a build helper, one copy)
 
 setup(
     name=package_name,
@@ -19,9 +25,6 @@ setup(
     entry_points={
         "console_scripts": [
             "cloud_fusion = sculpt_perception.cloud_fusion_node:main",
-            "sculpt-calibrate = sculpt_perception.calibration:main",
-            "sculpt-bench-fusion = sculpt_perception.bench:main",
-            "sculpt-bench-ingest = sculpt_perception.bench_ingest:main",
         ],
     },
 )

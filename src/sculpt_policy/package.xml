@@ -3,17 +3,17 @@
 <package format="3">
   <name>sculpt_policy</name>
   <version>0.1.0</version>
-  <description>SculptDiff: PointBERT encoder + conditional U-Net diffusion policy, baselines, training, metrics and the policy_server node.</description>
+  <description>The policies (torch): PointBERT + conditional U-Net diffusion and ACT (policies/&lt;kind&gt;/), the VINN and heuristic baselines, training, checkpoints, the policy_server node.</description>
   <maintainer email="sculptdiff-cell@example.org">SculptDiff cell developers</maintainer>
   <license>MIT</license>
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sculpt_msgs</exec_depend>
   <exec_depend>sculpt_msgs_py</exec_depend>
+  <exec_depend>sculpt_core</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-torch</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-safetensors-pip</exec_depend>

@@ -5,9 +5,8 @@ from setuptools import find_packages, setup
 
 package_name = "sculpt_policy"
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent / "sculpt_msgs_py"))
+sys.path.insert(0, str(HERE.parent / "sculpt_core"))
 from share_files import repository_files  # noqa: E402  (a build helper, one copy)
-
 
 setup(
     name=package_name,

@@ -1,6 +1,12 @@
+import sys
+from pathlib import Path
+
 from setuptools import find_packages, setup
 
 package_name = "sculpt_robot"
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "sculpt_core"))
+from share_files import repository_files  # noqa: E402  (a build helper, one copy)
 
 setup(
     name=package_name,
@@ -20,10 +26,8 @@ setup(
         "console_scripts": [
             "gripper_driver = sculpt_robot.gripper_driver_node:main",
             "sculpt_loop = sculpt_robot.sculpt_loop_node:main",
-            "sculpt-bag-repair = sculpt_robot.bag:repair_main",
-            "bringup = sculpt_robot.bringup:main",
             "teach = sculpt_robot.teach_node:main",
-            "sculpt-dataset = sculpt_robot.dataset_cli:main",
+            "sculpt-bag-repair = sculpt_robot.bag:repair_main",
         ],
     },
 )

@@ -3,16 +3,18 @@
 <package format="3">
   <name>sculpt_sim</name>
   <version>0.1.0</version>
-  <description>The simulated cell: voxel and MPM clay, the simulated arm, the fake_hardware node (virtual D415 streams, replay), the scripted expert, demonstration generation and renders.</description>
+  <description>The simulated cell: MPM and voxel clay, the simulated arm, camera streams and replay, the fake_hardware and franky_sim nodes, the scripted expert and teaching operator, demonstration generation; the sim_cell and franky_sim_cell launch files.</description>
   <maintainer email="sculptdiff-cell@example.org">SculptDiff cell developers</maintainer>
   <license>MIT</license>
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sculpt_msgs</exec_depend>
   <exec_depend>sculpt_msgs_py</exec_depend>
+  <exec_depend>sculpt_core</exec_depend>
   <exec_depend>sculpt_perception</exec_depend>
-  <exec_depend>sculpt_policy</exec_depend>
   <exec_depend>sculpt_robot</exec_depend>
+  <exec_depend>sculpt_policy</exec_depend>
+  <exec_depend>sculpt_bringup</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>

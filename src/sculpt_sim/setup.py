@@ -1,6 +1,12 @@
+import sys
+from pathlib import Path
+
 from setuptools import find_packages, setup
 
 package_name = "sculpt_sim"
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "sculpt_core"))
+from share_files import repository_files  # noqa: E402  (a build helper, one copy)
 
 setup(
     name=package_name,
@@ -10,6 +16,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
+        *repository_files(package_name, HERE, "launch", ("sim_cell.launch.xml", "franky_sim_cell.launch.xml")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

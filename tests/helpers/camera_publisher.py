@@ -9,9 +9,9 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import PointCloud2
 
-from sculpt_msgs_py.cell_config import load_cell
+from sculpt_core.cell_config import load_cell
 from sculpt_msgs_py.runtime import run_node
-from sculpt_perception.bench import render_messages
+from sculpt_perception_tools.bench import render_messages
 
 
 class CameraPublisher(Node):

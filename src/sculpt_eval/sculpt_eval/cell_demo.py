@@ -16,11 +16,10 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 
-from sculpt_msgs_py.cell_config import load_cell
-from sculpt_msgs_py.conventions import format_grasp
-from sculpt_msgs_py.goals import load_goal
+from sculpt_core.cell_config import load_cell
+from sculpt_core.conventions import format_grasp
+from sculpt_core.goals import load_goal
 from sculpt_msgs_py.grasp import grasp_to_vector
 from sculpt_msgs_py.runtime import wait_future, wait_until_ready
 from sculpt_sim.render import render_strip

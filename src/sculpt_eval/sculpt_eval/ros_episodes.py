@@ -1,7 +1,7 @@
 """Evaluation episodes through the ROS graph (``sculpt-eval --ros``): the simulated cell is
-brought up once (launch/sim_cell.launch.xml) with every evaluated policy on policy_server, and
+brought up once (sim_cell.launch.xml, its clay ``--clay``) with every evaluated policy on policy_server, and
 each episode is a Sculpt goal after a seeded /sim/reset. Records have the keys of the library
-episodes (evaluate.run_episode), so both kinds go into one results.json and one table."""
+episodes (sculpt_eval.episodes.run_episode), so both kinds go into one results.json and one table."""
 from __future__ import annotations
 
 import time
@@ -9,19 +9,21 @@ from pathlib import Path
 
 import numpy as np
 
-from sculpt_msgs_py.goals import load_goal
+from sculpt_core.goals import load_goal
 from sculpt_msgs_py.grasp import grasp_to_vector
 from sculpt_msgs_py.runtime import wait_future, wait_until_ready
-from sculpt_policy.metrics import chamfer
+from sculpt_core.metrics import chamfer
 
 from .sim_graph import SimGraph
 
 
 class RosEpisodes:
-    """with RosEpisodes({server_name: spec}, log_path) as ros: ros.run(...)."""
+    """with RosEpisodes({server_name: spec}, log_path, clay) as ros: ros.run(...)."""
 
-    def __init__(self, policies: dict[str, str], log_path: Path, start_timeout: float = 300):
+    def __init__(self, policies: dict[str, str], log_path: Path, clay: str = "mpm",
+                 start_timeout: float = 300):
         self.policies, self.log_path, self.start_timeout = policies, log_path, start_timeout
+        self.clay = clay
 
     def __enter__(self):
         from rcl_interfaces.srv import SetParameters
@@ -29,7 +31,8 @@ class RosEpisodes:
 
         entries = [f"{name}={spec}" for name, spec in self.policies.items()]
         overrides = {"policy_server": ["-p", f"policies:={entries!r}",
-                                       "-p", f"default_policy:={next(iter(self.policies))}"]}
+                                       "-p", f"default_policy:={next(iter(self.policies))}"],
+                     "fake_hardware": ["-p", f"backend:={self.clay}"]}
         self._log = open(self.log_path, "w")
         self.cell = SimGraph("sculpt_eval", overrides, self._log)
         try:

@@ -15,9 +15,9 @@ import argparse
 import json
 from pathlib import Path
 
-from sculpt_policy.demo_files import SHAPE_DIRS
+from sculpt_core.demo_files import SHAPE_DIRS
 
-from .evaluate import STOP_AT_BEST
+from .aggregate import STOP_AT_BEST
 
 DEMO_ROW = "demo (expert)"
 

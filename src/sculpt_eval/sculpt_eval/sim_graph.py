@@ -1,5 +1,5 @@
 """The simulated cell's ROS graph as a command-line tool sees it (sculpt-demo, sculpt-eval --ros):
-launch/sim_cell.launch.xml in child processes (bringup), a background rclpy node that keeps the loop's latched states,
+sim_cell.launch.xml (sculpt_sim) in child processes (bringup), a background rclpy node that keeps the loop's latched states,
 and Sculpt goals sent through the loop's action."""
 from __future__ import annotations
 
@@ -9,12 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
-from sculpt_msgs_py.paths import config_dir
+from sculpt_core.paths import config_dir
 from sculpt_msgs_py.point_cloud2 import cloud_to_arrays
-from sculpt_msgs_py.runtime import (BackgroundNode, make_action_client, wait_future,
-                                    wait_until_ready)
+from sculpt_msgs_py.goal_client import GoalClient
+from sculpt_msgs_py.runtime import BackgroundNode, wait_future, wait_until_ready
 
-from sculpt_robot.bringup import Bringup
+from sculpt_bringup.bringup import Bringup
 
 
 class SimGraph:
@@ -48,7 +48,7 @@ class SimGraph:
             PointCloud2, "/sculpt/loop/state",
             lambda m: self.states.append(cloud_to_arrays(m, False).xyz), qos)
         self.Sculpt = Sculpt
-        self.sculpt_client = make_action_client(self.node, Sculpt, "/sculpt/sculpt")
+        self.sculpt_client = GoalClient(self.node, Sculpt, "/sculpt/sculpt")
         deadline = time.monotonic() + timeout
         while not wait_until_ready(self.sculpt_client, 1.0):
             if self.bringup.dead() or time.monotonic() > deadline:
@@ -59,8 +59,10 @@ class SimGraph:
                timeout: float):
         """Run one Sculpt goal to its end; the Sculpt result."""
         goal = self.Sculpt.Goal(goal_name=goal_name, max_grasps=max_grasps, policy=policy)
-        handle = wait_future(self.sculpt_client.send_goal_async(
-            goal, feedback_callback=on_feedback), 60, "sculpt goal")
+        try:
+            handle = self.sculpt_client.send_goal(goal, on_feedback, 60.0)
+        except TimeoutError as exc:
+            raise RuntimeError(f"sculpt goal: {exc}") from None
         if not handle.accepted:
             raise RuntimeError("the sculpt loop rejected the goal")
         return wait_future(handle.get_result_async(), timeout, "sculpt result").result

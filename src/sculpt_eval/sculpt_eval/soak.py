@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 import psutil
 
-from sculpt_msgs_py.cell_config import load_cell
+from sculpt_core.cell_config import load_cell
 from sculpt_msgs_py.point_cloud2 import arrays_to_cloud, cloud_to_arrays, decode_points
-from sculpt_perception.bench import render_messages
+from sculpt_perception_tools.bench import render_messages
 from sculpt_perception.fusion import FusionConfig, crop_camera, fuse
 from sculpt_policy.registry import make_predictor
 from sculpt_policy.synthetic import synthetic_clouds

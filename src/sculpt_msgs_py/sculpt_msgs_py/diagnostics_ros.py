@@ -15,7 +15,7 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-from .diagnostics import ERROR, Status
+from sculpt_core.diagnostics import ERROR, Status
 
 DIAGNOSTICS_TOPIC = "/diagnostics"
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 from sculpt_msgs.msg import Grasp
 
-from .conventions import wrap_yaw
+from sculpt_core.conventions import wrap_yaw
 
 
 def grasp_to_vector(grasp: Grasp) -> np.ndarray:

@@ -8,7 +8,7 @@ layouts are written:
 - ``arrays_to_cloud`` (our own clouds: fused, goals): ``x, y, z`` float32 at offsets 0, 4, 8
   and, when colour is given, ``rgb`` at offset 12 as a float32 whose bytes are b, g, r, 0 (the
   uint32 0x00RRGGBB reinterpreted), point_step 16;
-- ``realsense_cloud`` (what a camera publishes, sculpt_msgs_py.realsense): rgb at offset 16,
+- ``realsense_cloud`` (what a camera publishes, sculpt_core.realsense): rgb at offset 16,
   point_step 20, organised clouds with invalid depth as (0, 0, 0) (or NaN, as an option).
 ``cloud_to_arrays`` drops both kinds of invalid point (non-finite and exactly (0, 0, 0): no
 real point sits at a camera's optical centre, nor is one of our base-frame clouds there).
@@ -162,7 +162,7 @@ def finite_mask(xyz: np.ndarray) -> np.ndarray:
 
 def valid_mask(xyz: np.ndarray) -> np.ndarray:
     """Finite and not (0, 0, 0), realsense-ros' mark of a pixel without depth."""
-    from .realsense import valid_depth
+    from sculpt_core.realsense import valid_depth
     return valid_depth(xyz)
 
 
@@ -238,14 +238,14 @@ def arrays_to_cloud(xyz: np.ndarray, frame_id: str, stamp: Time | int | None = N
 def realsense_cloud(xyz: np.ndarray, rgb: np.ndarray, frame_id: str,
                     stamp: Time | int | None = None, width: int | None = None,
                     invalid: str = "zero") -> PointCloud2:
-    """A camera cloud exactly as realsense-ros 4.x lays it out (see sculpt_msgs_py.realsense).
+    """A camera cloud exactly as realsense-ros 4.x lays it out (see sculpt_core.realsense).
 
     ``xyz`` (H*W, 3) in the optical frame with NaN where there is no depth, ``rgb`` (H*W, 3)
     uint8. With ``width`` the cloud is organised (rows of ``width``; ``pointcloud.ordered_pc``)
     and invalid pixels are written as ``invalid``: "zero" (realsense-ros) or "nan"; without it
     only the valid points are kept (realsense-ros' default, unordered).
     """
-    from .realsense import POINT_STEP, RGB_OFFSET
+    from sculpt_core.realsense import POINT_STEP, RGB_OFFSET
     if invalid not in ("zero", "nan"):
         raise ValueError(f"invalid must be 'zero' or 'nan', got {invalid!r}")
     if not frame_id:

@@ -4,7 +4,6 @@ from __future__ import annotations
 import sys
 import threading
 import time
-import uuid
 from typing import Callable
 
 import rclpy
@@ -84,45 +83,20 @@ def wait_until_ready(client, timeout: float) -> bool:
     return True
 
 
-def send_goal_followed(client, goal, feedback_callback, timeout: float, on_lost=None):
-    """Send an action goal and return its goal handle: the server's answer, or, when that
-    answer is lost but the goal's feedback arrives, a handle for the goal the feedback shows
-    running (``on_lost()`` is called then). A just-restarted server can accept a goal and drop
-    its response ("failed to send response") before it has matched our reader, however long
-    the client settled (DISCOVERY_SETTLE_S); feedback is a topic and still arrives. TimeoutError
-    when neither comes within ``timeout`` seconds."""
-    from unique_identifier_msgs.msg import UUID
+def take_newest(subscription):
+    """The next message waiting in a subscription's reader, with its info dict (keys such as
+    ``publication_sequence_number``), or None; taken directly, outside any executor.
 
-    goal_id = UUID(uuid=list(uuid.uuid4().bytes))
-    fed = threading.Event()
-
-    def on_feedback(msg):
-        fed.set()
-        feedback_callback(msg)
-
-    future = client.send_goal_async(goal, feedback_callback=on_feedback, goal_uuid=goal_id)
-    return followed_handle(client, future, goal_id, fed, timeout, on_lost)
-
-
-def followed_handle(client, future, goal_id, fed: threading.Event, timeout: float,
-                    on_lost=None):
-    """The goal handle ``future`` resolves to, or one built from ``goal_id`` once ``fed`` (the
-    goal's feedback arrived) is set while ``future`` is still pending."""
-    from rclpy.action.client import ClientGoalHandle
-
-    answered = threading.Event()
-    future.add_done_callback(lambda _: answered.set())
-    deadline = time.monotonic() + timeout
-    while not answered.wait(0.05):
-        # Feedback can be taken a moment before the answer; a second's grace keeps the real one.
-        if fed.is_set() and not answered.wait(1.0):
-            if on_lost is not None:
-                on_lost()
-            response = client._action_type.Impl.SendGoalService.Response(accepted=True)
-            return ClientGoalHandle(client, goal_id, response)
-        if time.monotonic() > deadline:
-            raise TimeoutError(f"goal: no answer within {timeout} s")
-    return future.result()
+    rclpy (7.1) has no public call for this: ``Subscription.handle.take_message`` is its
+    executor's own internal path. It is the only way found to meet cloud_fusion's camera-rate
+    figures (sculpt-bench-ingest, 4 x 640x480 clouds): subscription callbacks, serialised or
+    not, at 4 x 15-30 Hz starve the node's timers (/sculpt/clay_cloud 1.0-1.6 Hz instead of
+    4.7-8.9 Hz, captures p50 0.8-1.1 s instead of 0.15-0.27 s after not_before, at the same
+    CPU).
+    tests/test_runtime.py fails if rclpy changes it.
+    """
+    with subscription.handle:
+        return subscription.handle.take_message(subscription.msg_type, subscription.raw)
 
 
 class BackgroundNode:
@@ -151,39 +125,3 @@ class BackgroundNode:
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
         self._spinner.join(timeout=5.0)     # exiting with the spin thread in C++ aborts
-
-
-def make_action_client(node, action_type, name: str, **kwargs):
-    """An rclpy ActionClient safe to call from threads other than the executor's.
-
-    rclpy (Jazzy) sends a goal/cancel/result request and only then registers its future; a
-    response that the executor handles in between is dropped ("Ignoring unexpected goal
-    response") and the caller waits forever. Seen here as a lost goal response about once
-    in a few hundred goals. Sends and registrations happen under a lock, and the executor
-    passes that lock before handling a response, so its request is always registered.
-    """
-    from rclpy.action import ActionClient
-
-    class _LockedActionClient(ActionClient):
-        def __init__(self, *args, **kw):
-            self._request_lock = threading.RLock()
-            super().__init__(*args, **kw)
-
-        def send_goal_async(self, *args, **kw):
-            with self._request_lock:
-                return super().send_goal_async(*args, **kw)
-
-        def _cancel_goal_async(self, goal_handle):
-            with self._request_lock:
-                return super()._cancel_goal_async(goal_handle)
-
-        def _get_result_async(self, goal_handle):
-            with self._request_lock:
-                return super()._get_result_async(goal_handle)
-
-        async def execute(self, taken_data):
-            with self._request_lock:    # a barrier: the request of this response is registered
-                pass
-            return await super().execute(taken_data)
-
-    return _LockedActionClient(node, action_type, name, **kwargs)

@@ -5,7 +5,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sculpt_msgs_py.cell_config import COLOUR_CHANNELS, ColourConfig
+from sculpt_core.cell_config import COLOUR_CHANNELS, ColourConfig
 
 # sRGB (D65) -> XYZ
 _RGB_TO_XYZ = np.array([[0.4124564, 0.3575761, 0.1804375],
@@ -49,7 +49,7 @@ class ColourRule:
 
     Defaults: green clay in CIELAB, a* < -5 and b* > -5, as the published reference code.
     HSV channels are h (degrees, a range with min > max wraps through 0), s and v in [0, 1].
-    The cell config validates space and channel names (sculpt_msgs_py.cell_config).
+    The cell config validates space and channel names (sculpt_core.cell_config).
     """
 
     space: str = "lab"

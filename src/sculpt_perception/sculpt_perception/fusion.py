@@ -22,10 +22,10 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from sculpt_msgs_py.cell_config import (BasePlaneConfig, Camera, CellConfig, CropConfig,
+from sculpt_core.cell_config import (BasePlaneConfig, Camera, CellConfig, CropConfig,
                                         DownsampleConfig, OutlierConfig, load_cell)
-from sculpt_msgs_py.realsense import valid_depth
-from sculpt_msgs_py.transforms import apply
+from sculpt_core.realsense import valid_depth
+from sculpt_core.transforms import apply
 
 from .colour import ColourRule
 
@@ -41,7 +41,7 @@ class FusionConfig:
     """What the pipeline needs, built from the cell config (cameras + ``fusion`` section)."""
 
     base_frame: str = "base_link"
-    cameras: tuple = ()                 # sculpt_msgs_py.cell_config.Camera
+    cameras: tuple = ()                 # sculpt_core.cell_config.Camera
     crop: CropConfig = field(default_factory=CropConfig)
     colour: ColourRule = field(default_factory=ColourRule)
     outliers: OutlierConfig = field(default_factory=OutlierConfig)

@@ -21,7 +21,7 @@ import threading
 from collections import deque
 from dataclasses import dataclass, field
 
-from sculpt_msgs_py.diagnostics import ERROR, OK, Status, level_above, level_below, worst
+from sculpt_core.diagnostics import ERROR, OK, Status, level_above, level_below, worst
 
 
 @dataclass

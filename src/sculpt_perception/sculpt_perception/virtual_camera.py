@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sculpt_msgs_py.cell_config import CameraModel, CellConfig, Gripper
+from sculpt_core.cell_config import CameraModel, CellConfig, Gripper
 
 FLOOR_COLOUR = np.array([120, 95, 70], np.float32)     # wooden table
 BACKGROUND_Z = 0.0

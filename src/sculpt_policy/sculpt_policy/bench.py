@@ -23,16 +23,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from sculpt_msgs_py.cell_config import load_cell
-from sculpt_msgs_py.paths import model_path
+from sculpt_core.cell_config import load_cell
+from sculpt_core.paths import model_path
 
 from .checkpoint import save_checkpoint
 from .checkpoint_predictor import CheckpointPredictor
 from .normalizer import MinMaxNormalizer
-from .policy import SculptDiffPolicy
-from .policy_config import PolicyConfig
+from .policies import build_policy, config_from_dict
 from .synthetic import synthetic_clouds
-from .train import load_config
+from .train_config import load_config
 
 
 def stats(times) -> str:
@@ -46,25 +45,24 @@ def random_checkpoint(preset: str, root: Path) -> Path:
     w = load_cell().workspace
     norm = MinMaxNormalizer([w.x[0], w.y[0], w.z[0], w.yaw[0], w.width[0], -1],
                             [w.x[1], w.y[1], w.z[1], w.yaw[1], w.width[1], 1])
-    return save_checkpoint(root / preset, SculptDiffPolicy(PolicyConfig.from_dict(cfg["policy"]),
-                                                           norm))
+    return save_checkpoint(root / preset, build_policy(config_from_dict(cfg["policy"]), norm))
 
 
-def time_predictor(pred, runs, **kw):
+def time_predictor(pred, runs):
     state, goal = synthetic_clouds()
-    pred.predict(state, goal, None, seed=1, **kw)          # warm-up
+    pred.predict(state, goal, None, seed=1)          # warm-up
     times = []
     for i in range(runs):
         t0 = time.perf_counter()
-        pred.predict(state, goal, None, seed=i + 1, **kw)
+        pred.predict(state, goal, None, seed=i + 1)
         times.append(time.perf_counter() - t0)
     return times
 
 
 def train_throughput(preset: str, batch: int, steps: int = 3) -> float:
     cfg = load_config(f"policy/{preset}.yaml")
-    policy = SculptDiffPolicy(PolicyConfig.from_dict(cfg["policy"]),
-                              MinMaxNormalizer(-np.ones(6), np.ones(6)))
+    policy = build_policy(config_from_dict(cfg["policy"]),
+                          MinMaxNormalizer(-np.ones(6), np.ones(6)))
     opt = torch.optim.AdamW(policy.parameters(), lr=1e-4)
     n = policy.cfg.num_points
     s, g = torch.rand(batch, n, 3) * 0.1, torch.rand(batch, n, 3) * 0.1
@@ -89,7 +87,7 @@ def service_latency(checkpoint: Path, runs: int) -> tuple[list[float], list[floa
 
     from sculpt_msgs_py.runtime import wait_until_ready
     from sculpt_msgs_py.point_cloud2 import arrays_to_cloud
-    from sculpt_msgs_py.paths import config_dir
+    from sculpt_core.paths import config_dir
     ros = {"ROS_DOMAIN_ID": str(90 + os.getpid() % 10),
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_LOG_DIR": tempfile.mkdtemp(),
            "FASTRTPS_DEFAULT_PROFILES_FILE": str(config_dir() / "fastdds_large_data.xml")}
@@ -133,24 +131,24 @@ def sampler_quality(checkpoint: Path, data: Path, step_counts=(4, 6, 8, 10, 16, 
                     samples: int = 4) -> None:
     """Error of the first predicted grasp against the demonstrated one on held-out (Test)
     demos, for DDIM at several step counts and for DDPM-100 (the reference sampler)."""
-    from .demo_files import read_demos
+    from sculpt_core.demo_files import read_demos
     demos = read_demos(data, splits=("Test",))   # an error if there is no Test split
-    pred = CheckpointPredictor(checkpoint)
-    configs = [("ddim", k) for k in step_counts] + [("ddpm", 100)]
+    loaded = CheckpointPredictor(checkpoint)
+    configs = [("ddim", k) for k in step_counts] + [("ddpm", None)]
     for sampler, steps in configs:
+        pred = loaded.with_sampling(sampler=sampler, steps=steps)
         pos, width, yaw, t = [], [], [], []
         for d in demos:
             for j in range(len(d.actions)):
                 prev = d.actions[j - 1] if j else None
                 for k in range(samples):
-                    out = pred.predict(d.states[j], d.goal, prev, seed=1 + k, sampler=sampler,
-                                       steps=steps)
+                    out = pred.predict(d.states[j], d.goal, prev, seed=1 + k)
                     a = out.chunk[0]
                     pos.append(np.linalg.norm(a[:3] - d.actions[j, :3]))
                     width.append(abs(a[4] - d.actions[j, 4]))
                     yaw.append(abs(np.sin(a[3] - d.actions[j, 3])))    # half-turn symmetric
                     t.append(out.inference_time)
-        print(f"{sampler.upper()}-{steps:<3d}: first-grasp error on {len(demos)} held-out demos:"
+        print(f"{pred.sampler_name.upper():8s}: first-grasp error on {len(demos)} held-out demos:"
               f" position {np.mean(pos) * 1000:5.1f} mm, width {np.mean(width) * 1000:4.1f} mm,"
               f" |sin dyaw| {np.mean(yaw):.3f}; {np.median(t) * 1000:6.1f} ms per answer")
 
@@ -180,7 +178,7 @@ def main(argv=None) -> None:
     c = time_predictor(compact, args.runs)
     print(f"compact  {compact.sampler_name.upper():8s} fp32: {stats(c)} (its default)")
     if compact.sampler_name != "ddim-10":
-        fast = time_predictor(compact, args.runs, sampler="ddim", steps=10)
+        fast = time_predictor(compact.with_sampling(sampler="ddim", steps=10), args.runs)
         print(f"compact  DDIM-10  fp32: {stats(fast)}")
     if compact.consensus > 1:      # the shipped default: K chunks in one batch
         one = time_predictor(CheckpointPredictor(compact_ckpt, consensus=1), args.runs)
@@ -188,8 +186,8 @@ def main(argv=None) -> None:
               f"{stats(one)}; the default consensus={compact.consensus} costs "
               f"{np.median(c) / np.median(one):.1f}x one sample (p50)")
     p = time_predictor(paper, args.runs)
-    print(f"paper    DDIM-{paper.policy.cfg.inference_steps:<3d} fp32: {stats(p)}")
-    r = time_predictor(paper, args.reference_runs, sampler="ddpm")
+    print(f"paper    {paper.sampler_name.upper():8s} fp32: {stats(p)}")
+    r = time_predictor(paper.with_sampling(sampler="ddpm"), args.reference_runs)
     print(f"reference paper DDPM-100 fp32: {stats(r)}")
     print(f"paper DDIM vs reference DDPM-100: {np.median(r) / np.median(p):.1f}x faster (p50)")
     if not args.no_service:

@@ -12,9 +12,8 @@ from pathlib import Path
 import torch
 from safetensors.torch import load_file, save_file
 
-from .models import build_policy
 from .normalizer import MinMaxNormalizer
-from .policy_config import CHECKPOINT_DEFAULTS, PolicyConfig
+from .policies import build_policy, config_from_dict
 
 
 def _atomic(path: Path, write) -> None:
@@ -48,7 +47,7 @@ def load_checkpoint(path, device="cpu") -> tuple[torch.nn.Module, dict]:
     if not (path / "config.json").is_file():
         raise FileNotFoundError(f"{path} is not a checkpoint directory (no config.json)")
     doc = json.loads((path / "config.json").read_text())
-    policy = build_policy(PolicyConfig.from_dict(doc["policy"], missing=CHECKPOINT_DEFAULTS),
+    policy = build_policy(config_from_dict(doc["policy"], saved=True),
                           MinMaxNormalizer.from_dict(doc["normalizer"]))
     policy.load_state_dict(load_file(path / "model.safetensors", device=str(device)))
     return policy.to(device).eval(), doc.get("meta", {})

@@ -24,12 +24,12 @@ import math
 import numpy as np
 import torch
 
-from sculpt_msgs_py.conventions import wrap_yaw
+from sculpt_core.conventions import wrap_yaw
 
 from .normalizer import MinMaxNormalizer
 from .pointbert import PointBERT
-from .policy_config import ACTION_DIM
-from .prediction import resample
+from .policies.configuration import ACTION_DIM
+from sculpt_core.prediction import resample
 
 NO_PREVIOUS = np.zeros(ACTION_DIM)   # normalised "no previous action": mid-range, flag 0
 # The authors' home pose as a grasp in our convention (x, y, z, closing-axis yaw, width).

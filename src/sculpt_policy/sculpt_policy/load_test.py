@@ -24,7 +24,7 @@ import numpy as np
 def worker(args) -> None:
     from sculpt_msgs.srv import PredictGrasps
 
-    from sculpt_msgs_py.cell_config import load_cell
+    from sculpt_core.cell_config import load_cell
     from sculpt_msgs_py.point_cloud2 import arrays_to_cloud
     from sculpt_msgs_py.runtime import BackgroundNode, wait_future, wait_until_ready
 

@@ -12,23 +12,27 @@ FPS and kNN are plain torch: they run on CPU and GPU.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import torch
 from torch import nn
 
+from sculpt_core.schema import IntList, setting
 
-@dataclass
+
+@dataclass(frozen=True)
 class EncoderConfig:
-    num_group: int = 64          # G
-    group_size: int = 32         # K
-    encoder_dims: int = 256      # mini-PointNet output
-    pointnet_dims: list = field(default_factory=lambda: [128, 256, 512])   # Point-BERT's
-    trans_dim: int = 384
-    depth: int = 12
-    num_heads: int = 6
-    head_dims: list = field(default_factory=lambda: [1024, 512, 512])   # 2*trans_dim -> ...
-    drop_path: float = 0.1
+    num_group: int = setting(64, minimum=1, description="G: groups (FPS centres)")
+    group_size: int = setting(32, minimum=1, description="K: points per group (kNN)")
+    encoder_dims: int = setting(256, minimum=1, description="mini-PointNet output")
+    pointnet_dims: IntList = setting(default_factory=lambda: [128, 256, 512],
+                                     description="mini-PointNet layers (Point-BERT's)")
+    trans_dim: int = setting(384, minimum=1, description="transformer width")
+    depth: int = setting(12, minimum=1, description="transformer blocks")
+    num_heads: int = setting(6, minimum=1, description="attention heads")
+    head_dims: IntList = setting(default_factory=lambda: [1024, 512, 512], description=(
+        "projection head, from 2 x trans_dim; the last is the latent"))
+    drop_path: float = setting(0.1, minimum=0.0, maximum=1.0, description="stochastic depth")
 
     @property
     def latent_dim(self) -> int:

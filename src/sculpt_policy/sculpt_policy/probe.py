@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .demo_files import read_demos
+from sculpt_core.demo_files import read_demos
 from .registry import make_predictor
 
 # yaw as (cos 2 yaw, sin 2 yaw) (the half-turn symmetry) times this length, next to metres

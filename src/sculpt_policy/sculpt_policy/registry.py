@@ -16,8 +16,8 @@
 """
 from __future__ import annotations
 
-from sculpt_msgs_py.cell_config import CellConfig, load_cell
-from sculpt_msgs_py.paths import model_path
+from sculpt_core.cell_config import CellConfig, load_cell
+from sculpt_core.paths import model_path
 
 
 SPEC_OPTIONS = ("sampler", "steps", "consensus", "pick")
@@ -55,13 +55,13 @@ def make_predictor(spec: str, device: str = "cpu", cell: CellConfig | None = Non
         raise ValueError(f"policy {spec!r}: {kind} has no sampler; sampler/steps/consensus/"
                          f"pick apply to diffusion checkpoints only")
     if kind == "heuristic":
-        from .heuristic import HeuristicPolicy
+        from .baselines.heuristic import HeuristicPolicy
         return HeuristicPolicy(arg or "radial", (cell or load_cell()).workspace)
     if kind == "vinn":
         ckpt, sep, data = arg.partition(":")
         if not sep:
             raise ValueError(f"policy {spec!r}: vinn needs vinn:<checkpoint>:<dataset>")
-        from .vinn import VINNPolicy
+        from .baselines.vinn import VINNPolicy
         return VINNPolicy(model_path(ckpt), model_path(data),
                           centre_xy=(cell or load_cell()).stage.centre)
     from .checkpoint_predictor import CheckpointPredictor

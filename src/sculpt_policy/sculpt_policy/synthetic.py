@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sculpt_msgs_py.cell_config import CellConfig, load_cell
+from sculpt_core.cell_config import CellConfig, load_cell
 
 
 def block_cloud(size, centre_xy, bottom_z: float, n: int, rng, noise: float = 0.001

@@ -27,39 +27,25 @@ import json
 import math
 import os
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
-import yaml
 from safetensors.torch import load_file
 from tqdm import tqdm
 
-from sculpt_msgs_py.cell_config import load_cell
-from sculpt_msgs_py.paths import config_path, model_path
+from sculpt_core.cell_config import load_cell
+from sculpt_core.demo_files import SHAPE_DIRS, read_demos
+from sculpt_core.paths import model_path
 
 from .checkpoint import load_training_state, save_checkpoint
-from .demo_files import SHAPE_DIRS, read_demos
-from .models import build_policy
 from .normalizer import MinMaxNormalizer, check_within, fraction_outside, official_normalizer
 from .pointbert import load_pointbert_checkpoint
-from .policy_config import CHECKPOINT_DEFAULTS, PolicyConfig
+from .policies import PolicyConfig, build_policy, config_from_dict
+from .train_config import NORMALIZERS, YAW_CUTS, Preset, TrainConfig, load_config, \
+    preset_from_dict
 from .training_samples import DemoDataset, all_action_rows
-
-
-def load_config(path, overrides=()) -> dict:
-    with open(config_path(path)) as f:
-        cfg = yaml.safe_load(f)
-    for item in overrides:
-        key, _, value = item.partition("=")
-        if not _:
-            raise ValueError(f"override {item!r} is not key=value")
-        node = cfg
-        parts = key.split(".")
-        for p in parts[:-1]:
-            node = node.setdefault(p, {})
-        node[parts[-1]] = yaml.safe_load(value)
-    return cfg
 
 
 class EMA:
@@ -69,14 +55,17 @@ class EMA:
     def __init__(self, model: torch.nn.Module, power: float = 0.75, max_decay: float = 0.9999):
         self.model = copy.deepcopy(model).eval().requires_grad_(False)
         self.power, self.max_decay, self.step = power, max_decay, 0
+        self._pairs = None           # (EMA tensor, model tensor) of every state entry
 
     @torch.no_grad()
     def update(self, model: torch.nn.Module) -> None:
         self.step += 1
         decay = min(self.max_decay, max(0.0, 1 - (1 + self.step) ** -self.power))
-        for e, p in zip(self.model.state_dict().values(), model.state_dict().values()):
+        if self._pairs is None:      # the same tensors every step: paired once
+            self._pairs = list(zip(self.model.state_dict().values(), model.state_dict().values()))
+        for e, p in self._pairs:
             if e.dtype.is_floating_point:
-                e.mul_(decay).add_(p.detach(), alpha=1 - decay)
+                e.lerp_(p, 1 - decay)       # decay * e + (1 - decay) * p
             else:
                 e.copy_(p)
 
@@ -96,6 +85,30 @@ def pick_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+@dataclass
+class Ranks:
+    """This process in a torchrun job (or alone): its device, rank, and whether DDP runs."""
+
+    device: torch.device
+    rank: int = 0
+    distributed: bool = False
+
+    @classmethod
+    def start(cls, device: str) -> "Ranks":
+        dev = pick_device(device)
+        if int(os.environ.get("WORLD_SIZE", "1")) <= 1:
+            return cls(dev)
+        torch.distributed.init_process_group("nccl" if dev.type == "cuda" else "gloo")
+        if dev.type == "cuda":
+            dev = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+            torch.cuda.set_device(dev)
+        return cls(dev, int(os.environ.get("RANK", "0")), True)
+
+    @property
+    def log(self):
+        return print if self.rank == 0 else None
+
+
 def resumed_config(pcfg: PolicyConfig, asked: dict, out_dir: Path) -> PolicyConfig:
     """A resumed run goes on conditioning as it was trained: a run saved before
     first_previous existed (zeros) is not switched to the home pose; asking for another
@@ -103,8 +116,7 @@ def resumed_config(pcfg: PolicyConfig, asked: dict, out_dir: Path) -> PolicyConf
     saved_doc = out_dir / "config.json"
     if not saved_doc.is_file():
         return pcfg
-    saved = PolicyConfig.from_dict(json.loads(saved_doc.read_text())["policy"],
-                                   missing=CHECKPOINT_DEFAULTS)
+    saved = config_from_dict(json.loads(saved_doc.read_text())["policy"], saved=True)
     if saved.first_previous == pcfg.first_previous:
         return pcfg
     if "first_previous" in asked:
@@ -113,66 +125,78 @@ def resumed_config(pcfg: PolicyConfig, asked: dict, out_dir: Path) -> PolicyConf
     return dataclasses.replace(pcfg, first_previous=saved.first_previous)
 
 
-def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=True,
-          demos=None) -> dict:
-    """Train; returns a summary dict (final losses, seconds, samples/s)."""
-    pcfg = PolicyConfig.from_dict(cfg["policy"])
-    tcfg = cfg["train"]
-    distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
-    rank = int(os.environ.get("RANK", "0"))
-    dev = pick_device(device)
-    if distributed:
-        torch.distributed.init_process_group("nccl" if dev.type == "cuda" else "gloo")
-        if dev.type == "cuda":
-            dev = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
-            torch.cuda.set_device(dev)
-    seed = int(tcfg.get("seed", 0))
-    torch.manual_seed(seed + rank)
-    shapes = [SHAPE_DIRS.get(s, s) for s in tcfg.get("shapes", SHAPE_DIRS)]
+def split_demos(tcfg: TrainConfig, data_dir, demos=None) -> tuple[list, list]:
+    """(Train, Test) demonstrations of the shapes the config trains on."""
+    shapes = [SHAPE_DIRS.get(s, s) for s in tcfg.shapes]
     demos = demos if demos is not None else read_demos(data_dir, shapes=shapes)
     train_demos = [d for d in demos if d.split == "Train"]
-    val_demos = [d for d in demos if d.split == "Test"]
     if not train_demos:
         raise ValueError(f"no Train demonstrations in {data_dir} for shapes {shapes}")
+    return train_demos, [d for d in demos if d.split == "Test"]
+
+
+@dataclass
+class Start:
+    """Where a run starts: its policy config, normaliser (and what it is), the weights to load
+    (a fine-tune's), the saved training state (a resume's), the meta entry of a fine-tune."""
+
+    pcfg: PolicyConfig
+    normalizer: MinMaxNormalizer
+    normalizer_kind: str
+    weights: dict | None = None
+    state: dict | None = None
+    init_from: dict | None = None
+
+
+def starting_point(preset: Preset, train_demos, val_demos, out_dir: Path, resume: bool,
+                   centre, log) -> Start:
+    tcfg, pcfg = preset.train, preset.policy
+    state = load_training_state(out_dir) if resume else None
+    if state is not None:             # on resume the saved weights and ranges win
+        return Start(resumed_config(pcfg, preset.raw.get("policy") or {}, out_dir),
+                     MinMaxNormalizer.from_dict(state["normalizer"]), tcfg.normalizer,
+                     state=state)
+    if tcfg.init_from:
+        init_from, normalizer, weights = read_init_checkpoint(tcfg.init_from, pcfg)
+        # the source's ranges, not refitted on this data
+        return Start(pcfg, normalizer, "init_from", weights, init_from=init_from)
+    return Start(pcfg, make_normalizer(tcfg.normalizer, train_demos, centre,
+                                       also_check=val_demos, log=log,
+                                       rotation_deg=tcfg.rotation_deg, yaw_cut=tcfg.yaw_cut,
+                                       min_position_span=tcfg.min_position_span),
+                 tcfg.normalizer)
+
+
+def train(cfg: dict | Preset, data_dir, out_dir, device="auto", resume=False, progress=True,
+          demos=None) -> dict:
+    """Train; returns a summary dict (final losses, seconds, samples/s). ``cfg``: a preset
+    (or its raw mapping, validated here)."""
+    preset = cfg if isinstance(cfg, Preset) else preset_from_dict(cfg)
+    tcfg = preset.train
+    ranks = Ranks.start(device)
+    dev, rank = ranks.device, ranks.rank
+    torch.manual_seed(tcfg.seed + rank)
+    train_demos, val_demos = split_demos(tcfg, data_dir, demos)
     centre = load_cell().stage.centre_xy     # rotation augmentation about the stage axis
     out_dir = Path(out_dir)
-    state = load_training_state(out_dir) if resume else None
-    normalizer_kind = tcfg.get("normalizer", "fitted")
-    rotation_deg = int(tcfg.get("rotation_deg", 180))     # training_samples.py
-    init_from = init_weights = None
-    if state is not None:             # on resume the saved weights and ranges win
-        normalizer = MinMaxNormalizer.from_dict(state["normalizer"])
-        pcfg = resumed_config(pcfg, cfg["policy"], out_dir)
-    elif tcfg.get("init_from"):
-        if tcfg.get("pointbert"):     # it would load over the weights being fine-tuned
-            raise ValueError(f"--init-from {tcfg['init_from']} and --pointbert "
-                             f"{tcfg['pointbert']}: give one (the checkpoint already has its "
-                             "encoder)")
-        init_from, normalizer, init_weights = read_init_checkpoint(tcfg["init_from"], pcfg)
-        normalizer_kind = "init_from"     # the source's ranges, not refitted on this data
-    else:
-        normalizer = make_normalizer(normalizer_kind, train_demos, centre, also_check=val_demos,
-                                     log=print if rank == 0 else None,
-                                     rotation_deg=rotation_deg,
-                                     yaw_cut=tcfg.get("yaw_cut", "widest_gap"),
-                                     min_position_span=float(tcfg.get("min_position_span", 0.0)))
+    start_at = starting_point(preset, train_demos, val_demos, out_dir, resume, centre,
+                              ranks.log)
+    pcfg, normalizer, state = start_at.pcfg, start_at.normalizer, start_at.state
     model = build_policy(pcfg, normalizer)
-    if init_weights is not None:
-        model.load_state_dict(init_weights)    # fp16 copies into fp32 parameters
-        if rank == 0:
-            print(f"init from {init_from['path']} (step {init_from['step']}): its weights and "
-                  f"action ranges")
+    if start_at.weights is not None:
+        model.load_state_dict(start_at.weights)    # fp16 copies into fp32 parameters
+        if ranks.log:
+            ranks.log(f"init from {start_at.init_from['path']} (step "
+                      f"{start_at.init_from['step']}): its weights and action ranges")
     pointbert_report = None
-    if tcfg.get("pointbert") and state is None:      # on resume the saved weights win
-        pointbert_report = init_encoder_from_pointbert(model, tcfg["pointbert"],
-                                                       log=print if rank == 0 else None)
+    if tcfg.pointbert and state is None:      # on resume the saved weights win
+        pointbert_report = init_encoder_from_pointbert(model, tcfg.pointbert, log=ranks.log)
     model = model.to(dev)
-    ema = EMA(model, float(tcfg.get("ema_power", 0.75)))
-    opt = torch.optim.AdamW(model.parameters(), lr=float(tcfg["lr"]),
-                            weight_decay=float(tcfg["weight_decay"]))
-    steps = int(tcfg["steps"])
-    sched = torch.optim.lr_scheduler.LambdaLR(
-        opt, cosine_with_warmup(int(tcfg.get("warmup_steps", 0)), steps))
+    ema = EMA(model, tcfg.ema_power)
+    opt = torch.optim.AdamW(model.parameters(), lr=tcfg.lr, weight_decay=tcfg.weight_decay,
+                            foreach=True)           # one kernel per step, not per tensor
+    steps = tcfg.steps
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, cosine_with_warmup(tcfg.warmup_steps, steps))
     start = 0
     if state is not None:
         model.load_state_dict(state["model"])
@@ -181,22 +205,19 @@ def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=Tr
         opt.load_state_dict(state["optimizer"])
         sched.load_state_dict(state["scheduler"])
         start = state["step"]
-    net = torch.nn.parallel.DistributedDataParallel(model) if distributed else model
-    batch = int(tcfg["batch_size"])
-    final_state = bool(tcfg.get("final_state", False))     # training_samples.py
+    net = torch.nn.parallel.DistributedDataParallel(model) if ranks.distributed else model
+    batch = tcfg.batch_size
     train_set = DemoDataset(train_demos, normalizer, pcfg.horizon, pcfg.num_points, centre,
-                            augment=True, seed=seed + 1000 * rank + start,
-                            first_previous=pcfg.first_previous, final_state=final_state,
-                            rotation_deg=rotation_deg)
+                            augment=tcfg.augment, seed=tcfg.seed + 1000 * rank + start,
+                            first_previous=pcfg.first_previous, final_state=tcfg.final_state,
+                            rotation_deg=tcfg.rotation_deg)
     sampler = torch.utils.data.RandomSampler(train_set, replacement=True,
                                              num_samples=(steps - start) * batch)
     loader = torch.utils.data.DataLoader(train_set, batch_size=batch, sampler=sampler,
-                                         num_workers=int(tcfg.get("num_workers", 0)),
-                                         drop_last=True)
+                                         num_workers=tcfg.num_workers, drop_last=True)
     val_set = DemoDataset(val_demos or train_demos, normalizer, pcfg.horizon, pcfg.num_points,
                           centre, augment=False, seed=12345, first_previous=pcfg.first_previous,
-                          final_state=final_state)
-    use_bf16 = bool(tcfg.get("bf16", False))
+                          final_state=tcfg.final_state)
     log_path = out_dir / "train_log.csv"
     out_dir.mkdir(parents=True, exist_ok=True)
     new_log = not (resume and log_path.exists())
@@ -215,16 +236,16 @@ def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=Tr
         if rank != 0:
             return
         save_checkpoint(out_dir, ema.model, meta={
-            "step": step, "loss": last_loss, "val_loss": val_loss, "config": cfg,
-            "data": str(data_dir), "normalizer": normalizer_kind,
-            "pointbert": pointbert_report, "init_from": init_from}, training_state={
+            "step": step, "loss": last_loss, "val_loss": val_loss, "config": preset.raw,
+            "data": str(data_dir), "normalizer": start_at.normalizer_kind,
+            "pointbert": pointbert_report, "init_from": start_at.init_from}, training_state={
             "model": model.state_dict(), "ema": ema.model.state_dict(), "ema_step": ema.step,
             "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "step": step,
             "normalizer": normalizer.to_dict()})
 
     for s, g, prev, chunk in loader:
         s, g, prev, chunk = s.to(dev), g.to(dev), prev.to(dev), chunk.to(dev)
-        with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=use_bf16):
+        with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=tcfg.bf16):
             loss = net(s, g, prev, chunk)     # forward() is the loss, so DDP syncs grads
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -233,19 +254,19 @@ def train(cfg: dict, data_dir, out_dir, device="auto", resume=False, progress=Tr
         ema.update(model)
         step += 1
         last_loss = float(loss.detach())
-        if step % int(tcfg.get("val_every", 100)) == 0 or step == steps:
+        if step % tcfg.val_every == 0 or step == steps:
             val_loss = validation_loss(ema.model, val_set, batch, dev)
         log.writerow([step, f"{last_loss:.6f}", f"{val_loss:.6f}",
                       f"{sched.get_last_lr()[0]:.3e}", f"{time.perf_counter() - t0:.2f}"])
         bar.set_postfix(loss=f"{last_loss:.4f}", val=f"{val_loss:.4f}")
         bar.update(1)
-        if step % int(tcfg.get("save_every", 500)) == 0:
+        if step % tcfg.save_every == 0:
             checkpoint()
     bar.close()
     log_file.close()
     checkpoint()
     seconds = time.perf_counter() - t0
-    if distributed:
+    if ranks.distributed:
         torch.distributed.destroy_process_group()
     return {"steps": step, "loss": last_loss, "val_loss": val_loss, "seconds": seconds,
             "samples_per_s": (step - start) * batch / max(seconds, 1e-9)}
@@ -265,7 +286,7 @@ def read_init_checkpoint(path, pcfg: PolicyConfig) -> tuple[dict, MinMaxNormaliz
     if not (path / "config.json").is_file():
         raise FileNotFoundError(f"--init-from {path}: not a checkpoint directory (no config.json)")
     doc = json.loads((path / "config.json").read_text())
-    source = PolicyConfig.from_dict(doc["policy"], missing=CHECKPOINT_DEFAULTS).to_dict()
+    source = config_from_dict(doc["policy"], saved=True).to_dict()
     wanted = pcfg.to_dict()
     differ = sorted(k for k in set(source) | set(wanted)
                     if k not in _SAMPLING_FIELDS and source.get(k) != wanted.get(k))
@@ -275,10 +296,6 @@ def read_init_checkpoint(path, pcfg: PolicyConfig) -> tuple[dict, MinMaxNormaliz
                                      for k in differ))
     return ({"path": str(path), "step": doc.get("meta", {}).get("step")},
             MinMaxNormalizer.from_dict(doc["normalizer"]), load_file(path / "model.safetensors"))
-
-
-NORMALIZERS = ("fitted", "official")
-YAW_CUTS = ("widest_gap", "convention")
 
 
 def make_normalizer(kind: str, demos, centre_xy, also_check=(), log=print,
@@ -391,7 +408,7 @@ def main(argv=None) -> None:
         cfg["train"]["pointbert"] = str(args.pointbert)
     if args.normalizer:
         cfg["train"]["normalizer"] = args.normalizer
-    summary = train(cfg, args.data, args.out, args.device, args.resume)
+    summary = train(preset_from_dict(cfg), args.data, args.out, args.device, args.resume)
     print(f"trained {summary['steps']} steps in {summary['seconds']:.0f} s "
           f"({summary['samples_per_s']:.1f} samples/s): loss {summary['loss']:.4f}, "
           f"val_loss {summary['val_loss']:.4f} -> {args.out}")

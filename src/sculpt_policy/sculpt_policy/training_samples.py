@@ -26,10 +26,10 @@ import math
 import numpy as np
 import torch
 
-from sculpt_msgs_py.conventions import wrap_yaw
+from sculpt_core.conventions import wrap_yaw
 
 from .conditioning import normalise_previous
-from .prediction import resample
+from sculpt_core.prediction import resample
 
 
 def rotate_about(points: np.ndarray, centre_xy, angle: float) -> np.ndarray:

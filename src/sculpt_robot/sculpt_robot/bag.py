@@ -95,17 +95,21 @@ def is_finished(path: str | Path) -> bool:
     return (Path(path) / "metadata.yaml").is_file()
 
 
-def read_episode(path: str | Path):
+def read_episode(path: str | Path, topics=None):
     """Yields (topic, stamp_ns, rclpy message) in time order; unfinished bags (recorder
-    killed) up to their last complete message."""
+    killed) up to their last complete message. ``topics``: only these are deserialised (the
+    camera clouds are most of an episode's bytes)."""
     path = Path(path)
+    wanted = None if topics is None else set(topics)
     if not is_finished(path):
         for topic, msgtype, stamp, raw in scan_unfinished(path):
-            yield topic, stamp, deserialize_message(raw, message_class(msgtype))
+            if wanted is None or topic in wanted:
+                yield topic, stamp, deserialize_message(raw, message_class(msgtype))
         return
     with Reader(path) as reader:
-        classes = {c.id: message_class(c.msgtype) for c in reader.connections}
-        for conn, stamp, raw in reader.messages():
+        conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
+        classes = {c.id: message_class(c.msgtype) for c in conns}
+        for conn, stamp, raw in reader.messages(connections=conns):
             yield conn.topic, stamp, deserialize_message(bytes(raw), classes[conn.id])
 
 

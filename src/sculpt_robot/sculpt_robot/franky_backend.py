@@ -5,7 +5,7 @@ Importing this module does not need franky (``BackendError``, in backends.py, is
 (a MuJoCo FR3 behind the libfranka network protocol, see tests/test_franky_backend.py).
 
 Frames. Poses are the *fingertip midpoint* ``[x, y, z, yaw]`` in the robot base frame, yaw the
-closing-axis convention of ``sculpt_msgs_py.conventions`` (``hand_quaternion`` to command,
+closing-axis convention of ``sculpt_core.conventions`` (``hand_quaternion`` to command,
 ``yaw_from_hand_quaternion`` to read back). At start-up the end-effector frame is set with
 ``Robot.set_ee(NE_T_EE)`` (libfranka ``setEE``) so that
 ``F_T_EE = Trans(tcp_from_flange) * Rz(HAND_MOUNT_YAW)``: origin at the fingertip midpoint, axes
@@ -37,29 +37,30 @@ within 0.2 % of ``speed`` on axis-aligned, diagonal and skewed moves; the hand b
 turned 45 deg and speed=0.5 asked. (The one scalar factor cannot do this: it also scales
 rotation, so a 0.1 m/s cap would turn the hand at 0.15 rad/s.)
 
-Contact. On ``phase="descend"`` the motion gets a franky reaction: condition
+Contact. A guarded move (``move(..., guarded=True)``: the plan's descents) gets a franky
+reaction: condition
 ``|Measure.FORCE_Z - F0| > descent_contact_force`` (``O_F_ext_hat_K[2]``, base z, ``F0`` its
 value just before the descent, so a constant estimation bias does not count); the reaction
 motion replaces the descent at once: a relative ``CartesianMotion`` ``CONTACT_BACKOFF`` (10 mm)
 straight up at the same limits (it decelerates first), which relieves the contact. The command
 then raises BackendError (``contact=True``); the robot is in no error state.
 
-Gripper. "fingers" and "grasp" are ``Gripper.move(width, speed)`` (never the force-controlled
+Gripper. ``set_width`` is ``Gripper.move(width, speed)`` (never the force-controlled
 ``Gripper.grasp``, which ends wherever the object stops the fingers: the paper's action is the
-final fingertip distance). The result is checked and so is the width reached
-(``WIDTH_TOLERANCE``); a failure is a BackendError carrying the width reached. The ``force``
-argument is accepted and ignored (a force limit would need ``Gripper.grasp``; see the report).
-Gripper moves run in a worker thread and are waited for here, so ``stop()`` can stop them from
-another thread (franky's ``*_async`` gripper calls are not used: each waits for the previous
-future, and one that never resolves would block every later command).
+final fingertip distance, so the squeeze is position-controlled and takes no force limit). The
+result is checked and so is the width reached (``WIDTH_TOLERANCE``); a failure is a
+BackendError carrying the width reached. Gripper moves run in a worker thread and are waited
+for here, so ``stop()`` can stop them from another thread (franky's ``*_async`` gripper calls
+are not used: each waits for the previous future, and one that never resolves would block
+every later command).
 
 Errors. Every franky exception becomes a BackendError whose message and ``franky_type`` /
 ``franky_message`` attributes carry franky's exception type and message; the pose/width read-back
 is inside that handling. Nothing recovers automatically. A franky error from the arm (a reflex,
 an aborted or refused move, a lost connection) or an error state found by a command is latched:
-later "move"/"grasp" commands raise BackendError at once, before anything moves, until
-``recover()`` (operator-requested: the driver's /sculpt/reset_estop). "fingers", "state" and
-"stop" still work, so an abort can still open the fingers. A motion cut short by ``stop()`` or by
+later moves and closing the fingers raise BackendError at once, before anything moves, until
+``recover()`` (operator-requested: the driver's /sculpt/reset_estop). Opening the fingers,
+``state()`` and ``stop()`` still work, so an abort can still open the fingers. A motion cut short by ``stop()`` or by
 the descent reaction raises BackendError but latches nothing. An error state already present at
 start-up is reported in ``startup_error`` (and latched), never cleared here.
 """
@@ -71,10 +72,10 @@ import time
 
 import numpy as np
 
-from sculpt_msgs_py.conventions import (hand_rotation, nearest_hand_rotation,
+from sculpt_core.conventions import (hand_rotation, nearest_hand_rotation,
                                         quaternion_of_hand_rotation, yaw_from_hand_quaternion)
 
-from .backends import BackendError
+from sculpt_core.arm import ArmState, BackendError, HandPose
 
 #: A Franka hand is mounted turned -45 deg about the flange z axis (Desk's default F_T_NE for the
 #: Franka Hand; franky-sim's RobotParameters.ee_tcp_rpy).
@@ -89,8 +90,6 @@ EE_TOLERANCE = (1e-4, 1e-3)
 CONTACT_BACKOFF = 0.01
 #: After stop(), how long to wait for an interrupted gripper move to return (s).
 GRIPPER_STOP_WAIT = 1.0
-
-COMMANDS = ("move", "fingers", "grasp", "stop", "state")
 
 
 def _franky_error(what: str, exc: BaseException) -> BackendError:
@@ -126,8 +125,8 @@ def _rotation_angle(R) -> float:
 class FrankyBackend:
     """A Franka arm and hand through franky (see the module docstring for the behaviour).
 
-    Thread use: one thread issues commands (they are serialised); ``stop()`` /
-    ``command("stop")`` and ``command("state")`` may be called from any other thread at any time.
+    Thread use: one thread issues moves and finger commands (they are serialised); ``stop()``
+    and ``state()`` may be called from any other thread at any time.
     """
 
     def __init__(self, robot_ip: str, *, max_speed: float, max_gripper_speed: float,
@@ -282,9 +281,10 @@ class FrankyBackend:
         self._connected = False
         self.robot = self.gripper = None
 
-    def recover(self) -> None:
+    def recover(self) -> bool:
         """Operator-requested: clear the robot's errors (libfranka automatic error recovery),
-        reconnecting first if the connection was lost. Raises BackendError if errors remain."""
+        reconnecting first if the connection was lost. Raises BackendError if errors remain;
+        True once recovered."""
         with self._command_lock:
             if not self._connected:
                 self._fault = self.startup_error = None
@@ -305,6 +305,7 @@ class FrankyBackend:
                 self._configure()
             self._fault = None
             self.startup_error = None
+        return True
 
     def stop(self) -> None:
         """Stop arm and gripper motion now; safe from any thread while a command runs."""
@@ -331,25 +332,22 @@ class FrankyBackend:
                                franky_type=errors[0].franky_type,
                                franky_message=errors[0].franky_message)
 
-    def command(self, command, pose=(), width=0.0, speed=0.0, force=0.0, phase=""):
-        """Run one command; returns the measured (fingertip-midpoint [x, y, z, yaw], width).
-
-        ``force`` is ignored (the squeeze is position-controlled, see the module docstring).
-        """
-        if command not in COMMANDS:
-            raise BackendError(f"unknown command {command!r} (one of {', '.join(COMMANDS)})")
-        if command == "stop":
-            self.stop()
-            return self._read_back("stop")
-        if command == "state":
-            return self._read_back("state")
+    def move(self, pose: HandPose, speed: float, guarded: bool = False) -> ArmState:
+        """Move the fingertip midpoint to ``pose`` at most at ``speed`` (m/s) along the path;
+        ``guarded``: a contact along z stops it and backs off. Returns the measured state."""
         with self._command_lock:
-            gen0 = self._stop_gen
-            if command == "move":
-                self._move(pose, speed, phase, gen0)
-            else:
-                self._fingers(command, width, speed, gen0)
-            return self._read_back(command)
+            self._move(pose, speed, guarded, self._stop_gen)
+            return self._read_back("move")
+
+    def set_width(self, width: float, speed: float) -> ArmState:
+        """The fingers to ``width`` (m) at ``speed`` (m/s); closing them is refused while a
+        robot error is latched, opening is not."""
+        with self._command_lock:
+            self._fingers(width, speed, self._stop_gen)
+            return self._read_back("set_width")
+
+    def state(self) -> ArmState:
+        return self._read_back("state")
 
     # -- internals ---------------------------------------------------------------------------
 
@@ -382,14 +380,15 @@ class FrankyBackend:
         except Exception as exc:
             raise self._latch(f"franky {command}: reading the robot state failed", exc) from exc
         x, y, z = (float(v) for v in pose.translation)
-        return [x, y, z, float(yaw_from_hand_quaternion(pose.quaternion))], width
+        return ArmState(HandPose(x, y, z, float(yaw_from_hand_quaternion(pose.quaternion))),
+                        width)
 
-    def _move(self, pose, speed, phase, gen0):
+    def _move(self, pose: HandPose, speed, guarded, gen0):
         f = self.franky
         try:
-            x, y, z, yaw = (float(v) for v in pose)
-        except (TypeError, ValueError):
-            raise BackendError(f"move needs pose [x, y, z, yaw], got {pose!r}") from None
+            x, y, z, yaw = (float(v) for v in pose.as_tuple())
+        except (AttributeError, TypeError, ValueError):
+            raise BackendError(f"move needs a HandPose, got {pose!r}") from None
         if not all(math.isfinite(v) for v in (x, y, z, yaw)):
             raise BackendError(f"move pose has non-finite values: {[x, y, z, yaw]}")
         if z < self.z_floor:
@@ -422,7 +421,7 @@ class FrankyBackend:
                                        relative_dynamics_factor=f.RelativeDynamicsFactor(
                                            fac, fac, fac))
             contact = []
-            if phase == "descend":
+            if guarded:
                 f0 = float(state.O_F_ext_hat_K[2])
                 df = f.Measure.FORCE_Z - f0
                 th = self.descent_contact_force
@@ -450,7 +449,7 @@ class FrankyBackend:
         if miss > TARGET_TOLERANCE:
             if self._stop_gen != gen0:
                 raise BackendError("franky move stopped by stop()", stopped=True)
-            if phase == "descend":
+            if guarded:
                 if not contact:              # the reaction callback may run a little later
                     time.sleep(0.1)
                 fz = f"{abs(contact[0]):.1f} N" if contact else "(reaction)"
@@ -479,31 +478,36 @@ class FrankyBackend:
             with self._stop_lock:
                 self._arm_busy = False
 
-    def _fingers(self, command, width, speed, gen0):
+    def _fingers(self, width, speed, gen0):
         if not (math.isfinite(width) and 0.0 <= width <= self.max_opening + 1e-9):
-            raise BackendError(f"{command}: width {width!r} m outside [0, max_opening="
+            raise BackendError(f"set_width: width {width!r} m outside [0, max_opening="
                                f"{self.max_opening}]")
         if not (math.isfinite(speed) and speed > 0):
-            raise BackendError(f"{command} needs a positive speed (m/s), got {speed!r}")
-        if command == "grasp":
-            self._require_no_fault("grasp")
-        self._require_connection(command)
+            raise BackendError(f"set_width needs a positive speed (m/s), got {speed!r}")
+        self._require_connection("set_width")
         speed = min(float(speed), self.max_gripper_speed)
         target = float(width)
         if self.gripper_max_width is not None:
             target = min(target, self.gripper_max_width)    # "fully open" on this gripper
         try:
             start = float(self.gripper.width)
+        except Exception as exc:
+            self._note_network(exc)
+            raise _franky_error("franky set_width failed", exc) from exc
+        what = "squeeze" if target < start - WIDTH_TOLERANCE else "open"
+        if what == "squeeze":           # closing on the clay needs a robot without errors
+            self._require_no_fault("squeeze")
+        try:
             ok = self._run_gripper(target, speed, gen0, start)
             reached = float(self.gripper.width)
         except BackendError:
             raise
         except Exception as exc:
             self._note_network(exc)
-            raise _franky_error(f"franky {command} failed", exc) from exc
+            raise _franky_error(f"franky {what} failed", exc) from exc
         if not ok or abs(reached - target) > WIDTH_TOLERANCE:
             why = "Gripper.move returned false" if not ok else "width not reached"
-            raise BackendError(f"{command} failed ({why}): width {reached * 1000:.1f} mm, "
+            raise BackendError(f"{what} failed ({why}): width {reached * 1000:.1f} mm, "
                                f"commanded {target * 1000:.1f} mm", width=reached)
 
     def _run_gripper(self, width, speed, gen0, start) -> bool:

@@ -12,7 +12,7 @@ sculpt_robot.recorder, in the loop's format (states, executed grasps, goal):
     session.end(goal_msg or None, now_ns)      # goal = named cloud, or the final state
 
 Per grasp: the grasp is the measured hand pose at the *tightest* squeeze since the previous
-grasp (fingertip midpoint, closing yaw by sculpt_msgs_py.conventions, final width). It is
+grasp (fingertip midpoint, closing yaw by sculpt_core.conventions, final width). It is
 taken when the fingers, having closed below ``close_threshold``, open again by
 ``release_margin`` (the threshold trigger), or when the operator marks it (squeezes that stay
 wider than the threshold). The cloud after it is captured once the fingers are open and the
@@ -28,7 +28,8 @@ from typing import Callable
 
 import numpy as np
 
-from sculpt_msgs_py.conventions import wrap_yaw
+from sculpt_core.conventions import wrap_yaw
+from sculpt_core.diagnostics import OK, WARN, Status
 from sculpt_msgs_py.grasp import vector_to_grasp
 
 
@@ -62,6 +63,12 @@ class RecordedGrasp:
     released_ns: int           # when the fingers were seen opening after the squeeze
     captured_ns: int           # when the cloud after it came back
     recorded_ns: int           # when the grasp and the cloud after it were written
+
+    def timing(self) -> str:
+        """How long recording took after the release, and of that the capture and writing."""
+        return (f"recorded {(self.recorded_ns - self.released_ns) / 1e6:.0f} ms after the "
+                f"release (capture {(self.captured_ns - self.released_ns) / 1e6:.0f} ms, "
+                f"writing {(self.recorded_ns - self.captured_ns) / 1e6:.0f} ms)")
 
 
 class TightestSqueeze:
@@ -190,6 +197,16 @@ class TeachSession:
         self.squeeze.reset()
         return RecordedGrasp(index, pending.grasp, pending.trigger, pending.released_ns,
                              captured_ns, self.clock())
+
+    def statuses(self, node: str, shape: str, last_latency_ms: float,
+                 last_error: str) -> list[Status]:
+        """``<node>: demonstration`` on /diagnostics: phase, shape, grasps, episode, the last
+        recording latency; WARN while the last capture after a grasp failed."""
+        values = {"phase": self.phase, "shape": shape, "grasps": len(self.grasps),
+                  "episode": str(self.path or ""), "last_latency_ms": last_latency_ms,
+                  "last_error": last_error}
+        return [Status(f"{node}: demonstration", WARN if last_error else OK,
+                       f"{self.phase}, {len(self.grasps)} grasps", values)]
 
     def end(self, goal_msg, now_ns: int):
         """Close the demonstration with goal_msg, or with its final state when None."""

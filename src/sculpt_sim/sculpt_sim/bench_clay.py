@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from sculpt_msgs_py.cell_config import load_cell
+from sculpt_core.cell_config import load_cell
 
 REFERENCE = Path(__file__).parent / "reference" / "mpm_x.npz"
 
@@ -49,7 +49,7 @@ def observe(positions, spacing, cell, seed=0):
 
 
 def run(profile: str, options: dict, grasps: int, reference: Path | None) -> dict:
-    from sculpt_policy.metrics import chamfer
+    from sculpt_core.metrics import chamfer
 
     from .clay.mpm import MpmClay
     from .expert import demonstration

@@ -1,7 +1,7 @@
 """What fake_hardware's cameras publish, without ROS: the four camera clouds of the simulated
 clay (rendered) or of a recorded episode (replayed), and the fault drill of muted cameras.
 
-Messages are laid out exactly as realsense-ros 4.x publishes them (sculpt_msgs_py.realsense):
+Messages are laid out exactly as realsense-ros 4.x publishes them (sculpt_core.realsense):
 point_step 20 with rgb at 16, the calibrated optical frame id, organised H x W with invalid
 depth as (0, 0, 0) (``invalid="nan"``: NaN) or, ``organized=False``, only the valid points
 (realsense-ros' default); each publication gets a fresh stamp. ``align_depth=True`` stamps the
@@ -13,9 +13,9 @@ from __future__ import annotations
 import threading
 
 
-from sculpt_msgs_py.cell_config import CellConfig
+from sculpt_core.cell_config import CellConfig
 from sculpt_msgs_py.point_cloud2 import realsense_cloud
-from sculpt_msgs_py.realsense import optical_frame
+from sculpt_core.realsense import optical_frame
 
 # D415 depth stream modes: intrinsics (principal point at the centre).
 D415_DEPTH_MODES = {

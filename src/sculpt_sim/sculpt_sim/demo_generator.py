@@ -10,7 +10,7 @@ are not clay's). A goal is the most typical final state of the expert on that cl
 medoid (least mean Chamfer distance to the others) of ``--goal-candidates`` randomised
 demonstrations from the default block, seen through the virtual cameras and fusion.
 
-The files mean what the authors' mean (sculpt_policy.demo_files: rz is the hand's rotation,
+The files mean what the authors' mean (sculpt_core.demo_files: rz is the hand's rotation,
 the goal is in each trajectory), so their loader reads them too. A larger dataset grows in
 batches: ``--seed 1 --first-index 10`` adds Trajectory10.. to a ``--seed 0`` dataset.
 """
@@ -24,10 +24,10 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from sculpt_msgs_py.cell_config import load_cell
-from sculpt_msgs_py.goals import goals_dir, load_goal
-from sculpt_policy.demo_files import SHAPE_DIRS, write_demo
-from sculpt_policy.metrics import all_metrics
+from sculpt_core.cell_config import load_cell
+from sculpt_core.goals import goals_dir, load_goal
+from sculpt_core.demo_files import SHAPE_DIRS, write_demo
+from sculpt_core.metrics import all_metrics
 
 from .clay import BACKENDS, DEFAULT_BACKEND
 from .expert import SHAPES, demonstration
@@ -48,7 +48,7 @@ def run_demonstration(sim: SimulatedCell, grasps: np.ndarray, observation: str):
 def medoid(clouds) -> tuple[int, np.ndarray]:
     """Index of the cloud with the least summed Chamfer distance to the others, and the
     pairwise distance matrix."""
-    from sculpt_policy.metrics import chamfer
+    from sculpt_core.metrics import chamfer
     n = len(clouds)
     d = np.zeros((n, n))
     for i in range(n):

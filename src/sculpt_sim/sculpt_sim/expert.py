@@ -9,9 +9,9 @@ another particle draw of the same plan 0.0043):
   0.010-0.012 (a second, fixed pass over the arms does not undo it: 0.009);
 - all shapes: +-2 mm, +-3 deg, +-1.5 mm jitter 0.005-0.007 on its own.
 So (SHUFFLED, FINISH, JITTER): the stages whose order is shuffled, an optional last pass in
-canonical order, jitter at a quarter of the old amplitudes; the line is no longer mirrored and
-the cone no longer started at another face (each put the final ridge elsewhere). The goals in
-config/goals/ are the medoids of such demonstrations (`sculpt-gen-demos --make-goals`).
+canonical order, and a small jitter; the line is never mirrored and the cone always starts at
+the same face (either would put the final ridge elsewhere). The goals in config/goals/ are the
+medoids of such demonstrations (`sculpt-gen-demos --make-goals`).
 """
 from __future__ import annotations
 
@@ -19,12 +19,12 @@ import math
 
 import numpy as np
 
-from sculpt_msgs_py.conventions import wrap_yaw
+from sculpt_core.conventions import wrap_yaw
 
 SHAPES = ("x", "line", "cone")
 PAD_BOTTOM_CLEARANCE = 0.017    # z of a low squeeze: pad bottom 2 mm above the stage top
 SHUFFLED = {"x": (0, 1), "line": (0, 1), "cone": (0, 1)}   # stages whose order varies
-FINISH = {"line": True}    # the last stage once more, canonical order (line: 0.0061 -> 0.0056)
+FINISH = {"line": True}    # the last stage once more, in canonical order
 JITTER = {"xy": 0.0005, "yaw_deg": 0.75, "width": 0.0004}    # +- uniform, per grasp
 
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sculpt_msgs_py.cell_config import CellConfig, load_cell
+from sculpt_core.cell_config import CellConfig, load_cell
 from sculpt_perception.fusion import FusionConfig, fuse_raw
 from sculpt_perception.virtual_camera import cameras_from_cell, finger_boxes, stage_box
 

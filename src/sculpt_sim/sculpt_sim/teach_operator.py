@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sculpt_msgs_py.cell_config import load_cell
+from sculpt_core.cell_config import load_cell
 from sculpt_msgs_py.grasp import grasp_to_vector
 from sculpt_msgs_py.runtime import BackgroundNode, wait_future, wait_until_ready
 
@@ -36,14 +36,15 @@ class TeachOperator:
         from rclpy.callback_groups import ReentrantCallbackGroup
         from sculpt_msgs.msg import Grasp
         from std_srvs.srv import Trigger
-        from sculpt_robot.backends import RosHardwareBackend
-        from sculpt_robot.executor import PlanExecutor
+        from sculpt_robot.backends import RosHardwareArm
+        from sculpt_core.executor import PlanExecutor
         node = client.node
         self.cell, self.timeout, self.log, self.trigger = cell, timeout, log, Trigger
         self.squeezes: list[np.ndarray] = []      # measured by the arm after each squeeze
         self.executor = PlanExecutor(
-            RosHardwareBackend(node, hardware_service, ReentrantCallbackGroup()), cell, log=log,
-            on_squeeze=lambda pose, width: self.squeezes.append(np.array([*pose, width])))
+            RosHardwareArm(node, hardware_service, ReentrantCallbackGroup()), cell, log=log,
+            on_squeeze=lambda pose, width: self.squeezes.append(
+                np.array([*pose.as_tuple(), width])))
         self.services = {name: node.create_client(Trigger, name) for name in
                          ("/sim/reset", "/sculpt/teach/start", "/sculpt/teach/end")}
         self.recorded: list[tuple[int, np.ndarray]] = []     # (arrival ns, grasp) of each cue

@@ -10,7 +10,7 @@ Both offer reset(seed, jitter=...), grasp(5-vector), volume, surface() and surfa
 """
 from __future__ import annotations
 
-from sculpt_msgs_py.cell_config import CellConfig
+from sculpt_core.cell_config import CellConfig
 
 BACKENDS = ("mpm", "voxel")
 DEFAULT_BACKEND = "mpm"

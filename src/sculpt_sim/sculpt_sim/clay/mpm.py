@@ -6,34 +6,22 @@ are kinematic boxes (grid nodes inside lose the velocity into the finger, with C
 friction on the rest), the stage is a sticky floor. Simulation units: the domain (0.16 m) is 1;
 gravity and speeds are scaled. Volume = sum over particles of p_vol * det(F).
 
-Why it is fast. Each lever measured with ``sculpt-bench-clay`` on the expert's X plan (s per
-grasp, CD of the shape to the stored reference; noise floor 0.0032-0.0037), 2 cores:
-- the first schedule: descend, close, hold 250, open, retreat, settle 500 substeps:
-  13-22 s (1718-2230 substeps of 8.7 ms);
-- only contact: the finger contact acts along the closing axis only, so a finger descending
-  next to or through clay, an opening finger and a retreating one exert nothing on clay at
-  rest; the squeeze starts with the fingers at z and at the gap where they first touch, and
-  after the hold the fingers are removed (``contact_only``); with a serial scatter: 6.8 s, CD
-  0.0038 (the residual is the particle draw of the block: another seed of the same plan 0.0043);
-- the scatter (P2G) runs serially after a parallel loop that does the SVD and the return
-  mapping: no atomics, 5.9 -> 3.3 ms for the P2G of 10.8k particles (``serial_scatter``;
-  off: 2.15 vs 1.23 s a grasp);
-- after release the clay only rings elastically (sub-millimetre, it never falls below
-  0.05 units/s by itself): 50 substeps settle it, then its velocities are zeroed
-  (``quench``): 1000 -> 50 substeps, CD unchanged; the hold 250 -> 25 (0 also unchanged);
-- kept: finger speed 2 units/s (2.5: CD 0.0042, 3: 0.0050, 4: 0.0072), particles 3.1 mm
-  (3.5 mm: 1.26 s, final CD 0.0046; 4 mm: 0.95 s, 0.0051 -- the 1 s goal at the cost of the
-  fidelity target), dt 4e-4 (already 0.6 of the CFL bound at this stiffness; a softer clay
-  would need proportionally slower fingers, which cancels the gain).
-Result (``fast``): 1.5 s a grasp mean, 1.8 s max, CD 0.0041 after the 8th grasp.
-``profile="reference"`` is the first schedule, the yardstick the benchmark compares against.
+The schedule (``profile="fast"``, the default) simulates contact only: the finger contact acts
+along the closing axis, so a descending, opening or retreating finger exerts nothing on clay at
+rest; a squeeze starts with the fingers at the grasp z and at the gap where they first touch
+(``contact_only``), holds, releases, settles for a few substeps and then zeroes the velocities
+of the sub-millimetre elastic ringing (``quench``). The scatter (P2G) runs serially after a
+parallel loop that does the SVD and the return mapping, so it needs no atomics
+(``serial_scatter``). ``profile="reference"`` is the full schedule (descend, close, hold,
+open, retreat, settle), the yardstick ``sculpt-bench-clay`` compares against; what each option
+costs and changes is in docs/eval/levers.md ("The MPM clay's schedule").
 """
 
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from sculpt_msgs_py.cell_config import CellConfig
+from sculpt_core.cell_config import CellConfig
 
 _TAICHI_READY = False
 

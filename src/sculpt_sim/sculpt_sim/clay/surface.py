@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy import ndimage
 
-from sculpt_msgs_py.cell_config import CellConfig
+from sculpt_core.cell_config import CellConfig
 
 from .voxel import exposed_faces
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from sculpt_msgs_py.cell_config import CellConfig, Gripper
+from sculpt_core.cell_config import CellConfig, Gripper
 
 _SIX = ndimage.generate_binary_structure(3, 1)
 

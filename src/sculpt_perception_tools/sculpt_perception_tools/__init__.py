@@ -1,0 +1,1 @@
+"""Commissioning tools of the cameras."""

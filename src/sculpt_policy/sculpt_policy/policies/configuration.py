@@ -1,0 +1,90 @@
+"""What every policy kind's configuration has (the encoder, the points it reads, the chunk,
+the conditioning), validated by sculpt_core.schema; each kind adds its own
+(policies/<kind>/configuration.py). Saved in every checkpoint's config.json."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from sculpt_core import schema
+from sculpt_core.schema import setting
+
+from ..pointbert import EncoderConfig
+
+ACTION_DIM = 6      # x, y, z, yaw, width, stop flag
+FIRST_PREVIOUS = ("home", "zeros")
+GOAL_ENCODERS = ("shared", "separate")
+CONSENSUS_PICKS = ("densest", "mode_mean")
+
+
+class PolicyConfigError(schema.ConfigError):
+    """A policy config (a preset's ``policy:`` section, a checkpoint's config.json or a spec's
+    options) is malformed; the message names the key."""
+
+
+@dataclass(frozen=True)
+class Sampling:
+    """How a checkpoint samples at inference: what its config says, or a spec's options."""
+
+    sampler: str | None = None       # diffusion: ddpm | ddim (None: no denoising)
+    steps: int | None = None         # denoising steps run
+    consensus: int = 1               # chunks sampled per prediction (the densest executed)
+    pick: str = "densest"            # densest | mode_mean
+
+    @property
+    def name(self) -> str:
+        return f"{self.sampler}-{self.steps}" if self.sampler else "deterministic"
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    kind = "policy"                  # each kind's class sets its own (not a field)
+
+    name: str = setting("paper", description="the policy's name (logs, checkpoints)")
+    encoder: EncoderConfig = setting(default_factory=EncoderConfig,
+                                     description="the PointBERT encoder of state and goal")
+    num_points: int = setting(2048, minimum=1, description="points sampled from each cloud")
+    horizon: int = setting(4, minimum=1, description="grasps per predicted chunk")
+    cloud_scale: float = setting(0.1, above=0.0, unit="m", description=(
+        "clouds are centred on the state's centroid and divided by this (conditioning.py)"))
+    first_previous: str = setting("home", choices=FIRST_PREVIOUS, description=(
+        "the previous-action input before the first grasp: the authors' home pose, or zeros "
+        "(checkpoints written before this option)"))
+    goal_encoder: str = setting("shared", choices=GOAL_ENCODERS, description=(
+        "the goal's encoder: the state's PointBERT (the paper's) or one of its own"))
+
+    def to_dict(self) -> dict:
+        return {**schema.to_dict(self), "kind": self.kind}
+
+    def sampling(self, sampler: str | None = None, steps: int | None = None,
+                 consensus: int | None = None, pick: str = "densest",
+                 where: str = "policy") -> Sampling:
+        """The inference options with a spec's overrides, validated against this model
+        (PolicyConfigError naming ``where``). A kind that decodes one chunk deterministically
+        takes none."""
+        if sampler is not None or steps is not None:
+            raise PolicyConfigError(f"{where}: the {self.kind} policy has no sampler "
+                                    "(sampler/steps apply to diffusion checkpoints)")
+        if consensus is not None:
+            _check_consensus(consensus, where)
+            if consensus > 1:
+                raise PolicyConfigError(f"{where}: consensus needs a diffusion checkpoint (the "
+                                        f"{self.kind} policy decodes one chunk "
+                                        "deterministically)")
+        _check_pick(pick, where)
+        if pick != "densest":
+            raise PolicyConfigError(f"{where}: pick={pick} needs a diffusion checkpoint "
+                                    "(consensus)")
+        return Sampling()
+
+
+def _check_consensus(consensus, where: str) -> int:
+    if isinstance(consensus, bool) or not isinstance(consensus, int) or consensus < 1:
+        raise PolicyConfigError(f"{where}: consensus must be a whole number >= 1, got "
+                                f"{consensus!r}")
+    return consensus
+
+
+def _check_pick(pick, where: str) -> str:
+    if pick not in CONSENSUS_PICKS:
+        raise PolicyConfigError(f"{where}: pick must be one of {CONSENSUS_PICKS}, got {pick!r}")
+    return pick

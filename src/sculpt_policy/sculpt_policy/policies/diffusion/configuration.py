@@ -1,0 +1,57 @@
+"""The diffusion policy's configuration: the shared parts (policies/configuration.py), the
+conditional U-Net and the denoising schedule and sampler."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from sculpt_core.schema import IntList, setting
+
+from ..configuration import (PolicyConfig, PolicyConfigError, Sampling, _check_consensus,
+                             _check_pick)
+
+SAMPLERS = ("ddpm", "ddim")
+
+
+@dataclass(frozen=True)
+class DiffusionConfig(PolicyConfig):
+    kind = "diffusion"
+
+    down_dims: IntList = setting(default_factory=lambda: [256, 512, 1024],
+                                 description="U-Net channels per level")
+    kernel_size: int = setting(5, minimum=1, description="U-Net convolution kernel")
+    n_groups: int = setting(8, minimum=1, description="GroupNorm groups")
+    step_embed_dim: int = setting(256, minimum=2, description="diffusion-step embedding")
+    train_steps: int = setting(100, minimum=1, description="DDPM training steps (squared "
+                               "cosine schedule, epsilon prediction)")
+    sampler: str = setting("ddim", choices=SAMPLERS, description="inference sampler: ddpm "
+                           "(all train steps, the paper's) or ddim (inference_steps)")
+    inference_steps: int = setting(8, minimum=1, description="ddim steps")
+    consensus: int = setting(1, minimum=1, description=(
+        "chunks sampled per prediction in one batch, the one in the densest mode executed "
+        "(1: the paper's one sample)"))
+
+    def check(self, key: str) -> None:
+        if self.inference_steps > self.train_steps:
+            raise PolicyConfigError(f"{key}.inference_steps: at most train_steps "
+                                    f"({self.train_steps}), got {self.inference_steps}")
+
+    def sampling(self, sampler: str | None = None, steps: int | None = None,
+                 consensus: int | None = None, pick: str = "densest",
+                 where: str = "policy") -> Sampling:
+        if sampler is not None and sampler not in SAMPLERS:
+            raise PolicyConfigError(f"{where}: sampler must be one of {SAMPLERS}, got "
+                                    f"{sampler!r}")
+        effective = sampler or self.sampler
+        if steps is not None:
+            if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+                raise PolicyConfigError(f"{where}: steps must be a whole number >= 1, got "
+                                        f"{steps!r}")
+            if effective == "ddpm" and steps != self.train_steps:
+                raise PolicyConfigError(f"{where}: ddpm runs all {self.train_steps} train "
+                                        f"steps; steps={steps} needs sampler=ddim")
+            if effective == "ddim" and steps > self.train_steps:
+                raise PolicyConfigError(f"{where}: ddim steps={steps} exceeds the model's "
+                                        f"{self.train_steps} train steps")
+        run = self.train_steps if effective == "ddpm" else (steps or self.inference_steps)
+        k = self.consensus if consensus is None else _check_consensus(consensus, where)
+        return Sampling(effective, run, k, _check_pick(pick, where))

@@ -1,0 +1,63 @@
+"""SculptDiff: goal-conditioned point-cloud diffusion policy.
+
+Observation O = cat(encode(state), previous action (normalised, 6 dims with stop flag),
+encode(goal)), one encoder shared by state and goal (or the goal's own: ``goal_encoder``),
+fine-tuned end to end (clouds normalised as in conditioning.py). A 1D conditional U-Net
+predicts the noise of a chunk of H actions of 6 dims (x, y, z, yaw, width, stop flag +-1).
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+
+from ...conditioning import encode_clouds, make_goal_encoder, normalise_previous
+from ...normalizer import MinMaxNormalizer
+from ...pointbert import PointBERT
+from ..configuration import ACTION_DIM
+from .configuration import DiffusionConfig
+from .schedule import NoiseSchedule
+from .unet import ConditionalUnet1D
+
+
+class SculptDiffPolicy(nn.Module):
+    def __init__(self, cfg: DiffusionConfig, normalizer: MinMaxNormalizer):
+        super().__init__()
+        self.cfg = cfg
+        self.normalizer = normalizer
+        self.encoder = PointBERT(cfg.encoder)
+        self.goal_encoder = make_goal_encoder(cfg)
+        cond_dim = 2 * cfg.encoder.latent_dim + ACTION_DIM
+        self.noise_net = ConditionalUnet1D(ACTION_DIM, cond_dim, cfg.down_dims, cfg.kernel_size,
+                                           cfg.n_groups, cfg.step_embed_dim)
+        self.schedule = NoiseSchedule(cfg.train_steps)
+
+    def observation(self, state, goal, prev_norm):
+        zs, zg = encode_clouds(self.encoder, self.goal_encoder, state, goal, self.cfg.cloud_scale)
+        return torch.cat([zs, prev_norm.to(zs.dtype), zg], dim=-1)
+
+    def loss(self, state, goal, prev_norm, actions_norm, generator=None) -> torch.Tensor:
+        """Epsilon-prediction MSE at a random diffusion step (the paper's loss)."""
+        obs = self.observation(state, goal, prev_norm)
+        b = actions_norm.shape[0]
+        noise = torch.randn(actions_norm.shape, generator=generator,
+                            device="cpu").to(actions_norm.device)
+        t = torch.randint(0, self.cfg.train_steps, (b,), generator=generator,
+                          device="cpu").to(actions_norm.device)
+        noisy = self.schedule.add_noise(actions_norm, noise, t)
+        return nn.functional.mse_loss(self.noise_net(noisy, t, obs), noise)
+
+    def forward(self, state, goal, prev_norm, actions_norm, generator=None) -> torch.Tensor:
+        return self.loss(state, goal, prev_norm, actions_norm, generator)
+
+    @torch.no_grad()
+    def sample(self, state, goal, prev_norm, generator=None, sampler=None, steps=None):
+        """Normalised action chunks (B, H, 6)."""
+        obs = self.observation(state, goal, prev_norm)
+        shape = (obs.shape[0], self.cfg.horizon, ACTION_DIM)
+        return self.schedule.sample(self.noise_net, shape, obs, generator,
+                                    sampler or self.cfg.sampler,
+                                    steps or self.cfg.inference_steps)
+
+    def normalise_previous(self, previous) -> np.ndarray:
+        return normalise_previous(self.normalizer, previous, self.cfg.first_previous)
