@@ -174,3 +174,61 @@ def test_recorded_episode_replays_one_state_per_squeeze():
     last = episode.cameras()
     topic = next(iter(first))
     assert not np.array_equal(first[topic], cloud_to_arrays(last[topic], False).xyz)
+
+
+# --- cloud_fusion's library: frames in, the clay cloud out, captures answered ---------------
+
+@pytest.fixture(scope="module")
+def camera_frames():
+    from sculpt_perception_tools.bench import render_messages
+    return render_messages(load_cell())
+
+
+def test_cloud_fusion_fuses_each_group_once_counts_every_frame_and_answers_captures(
+        camera_frames):
+    from sculpt_perception.fusion import FusionConfig
+    from sculpt_perception.fusion_service import CloudFusion, FusionParameters
+    cell = load_cell()
+    clock, warnings = Clock(), []
+    fusion = CloudFusion(FusionConfig.from_cell(cell), FusionParameters(),
+                         [c.topic for c in cell.cameras], clock,
+                         lambda kind, message: warnings.append((kind, message)))
+    assert fusion.latest_cloud() is None                      # nothing heard yet
+    for k, (cam, msg) in enumerate(zip(cell.cameras, camera_frames)):
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 10, 1000 * k
+        fusion.frame(cam.name, msg, sequence=1)
+    cloud = fusion.latest_cloud()
+    assert cloud_to_arrays(cloud).xyz.shape == (2048, 3)
+    assert cloud.header.frame_id == cell.base_frame
+    assert fusion.latest_cloud() is None                      # the same group: published once
+    # A frame in another frame id is dropped, counted and warned about; the others still fuse.
+    bad = camera_frames[1]
+    bad.header.frame_id = "world"
+    fusion.frame(cell.cameras[1].name, bad, sequence=3)        # sequence 2 never arrived
+    bad.header.frame_id = cell.cameras[1].frame_id
+    counts = fusion.ingest.totals()[cell.cameras[1].name]
+    assert counts["malformed"] == 1 and counts["skipped"] == 1 and counts["used"] == 1
+    assert warnings and warnings[-1][0] == "malformed" and "frame_id 'world'" in \
+        warnings[-1][1]
+    # A capture after the frames' stamps: refreshed frames fused and published once.
+    published = []
+
+    def take():
+        for k, (cam, msg) in enumerate(zip(cell.cameras, camera_frames)):
+            msg.header.stamp.sec = 11
+            fusion.frame(cam.name, msg, sequence=4)
+
+    ok, message, cloud = fusion.capture(10_500_000_000, 2.0, take, lambda: True,
+                                        published.append)
+    assert ok and message.startswith("fused cam1, cam2, cam3, cam4") and published == [cloud]
+    assert fusion.latest_cloud() is None                      # the capture published it
+    statuses = {s.name: s for s in fusion.statuses("cloud_fusion")}
+    assert statuses["cloud_fusion: fusion"].level == OK
+    assert statuses["cloud_fusion: fusion"].values["captures_succeeded"] == 1
+    # Short of min_cameras: the capture fails at its deadline naming the cameras it had.
+    clock.t += 20 * S
+    ok, message, cloud = fusion.capture(clock.t, 0.05, lambda: None, lambda: True,
+                                        published.append)
+    assert not ok and cloud is None and "no camera clouds stamped after" in message
+    assert {s.name: s for s in fusion.statuses("cloud_fusion")}[
+        "cloud_fusion: fusion"].level == WARN

@@ -1,4 +1,5 @@
-"""policy_server in a real process: answers a client, rejects bad requests, keeps serving."""
+"""policy_server: what it answers (sculpt_policy.service, without ROS) and the node in a real
+process answering a client, refusing bad requests, publishing the planned grasps."""
 
 import numpy as np
 import pytest
@@ -14,7 +15,6 @@ from sculpt_policy.normalizer import MinMaxNormalizer
 
 from helpers.tiny import tiny_checkpoint as make_tiny_checkpoint
 
-pytestmark = pytest.mark.ros
 
 
 @pytest.fixture
@@ -37,31 +37,8 @@ def request(n=2048, frame="panda_link0", goal_frame=None, policy="", seed=3):
     return req
 
 
-def test_server_answers_rejects_bad_requests_and_keeps_serving(launch, ros_client,
-                                                              tiny_checkpoint):
-    server = launch(node_command(
-        "policy_server", params=REPO / "config" / "policy_server.yaml",
-        ros_args=["-p", f"policies:=['tiny={tiny_checkpoint}', 'heuristic=heuristic:radial']",
-                  "-p", "default_policy:=tiny", "-p", "max_points:=100000"]))
-    markers = []
-    ros_client.node.create_subscription(MarkerArray, "/sculpt/planned_grasps",
-                                        lambda m: markers.append(m), 1)
-    client = ros_client.service(PredictGrasps, "/sculpt/predict_grasps", timeout=120)
-    good = request()
-    good.has_previous = True
-    good.previous = vector_to_grasp([0.6, 0.0, 0.13, 0.2, 0.03])
-    resp = ros_client.call(client, good)
-    assert resp.success, resp.message
-    assert resp.inference_time > 0 and len(resp.grasps) <= 4
-    for g in resp.grasps:
-        v = grasp_to_vector(g)
-        assert 0.5 < v[0] < 0.7 and -np.pi / 2 <= v[3] < np.pi / 2 and 0 <= v[4] <= 0.09
-    # Same seed, same answer.
-    again = ros_client.call(client, good)
-    assert [grasp_to_vector(g).tolist() for g in again.grasps] == \
-        [grasp_to_vector(g).tolist() for g in resp.grasps]
-    assert ros_client.call(client, request(policy="heuristic")).success
-
+def bad_requests():
+    """(request, the reason its answer must name) for every kind of bad request."""
     nan_cloud = request()
     nan_cloud.state = arrays_to_cloud(np.full((500, 3), np.nan), "panda_link0", 1)
     huge = request()
@@ -81,47 +58,92 @@ def test_server_answers_rejects_bad_requests_and_keeps_serving(launch, ros_clien
     dup = request()
     dup.state.fields = list(dup.state.fields) + [PointField(name="z", offset=0,
                                                             datatype=PointField.FLOAT32, count=1)]
-    cases = [(request(n=10), "fewer than min_points"),
-             (far, "max_coordinate"),
-             (dup, "field 'z' more than once"),
-             (request(goal_frame="camera_link"), "share one frame"),
-             (request(frame="world"), "must be in 'panda_link0'"),
-             (request(policy="act"), "unknown policy 'act'"),
-             (nan_cloud, "0 finite points"),
-             (huge, "more than max_points"),
-             (truncated, "data holds"),
-             (wrong_type, "datatype"),
-             (bad_prev, "previous grasp")]
-    for req, reason in cases:
-        resp = ros_client.call(client, req)
-        assert not resp.success and reason in resp.message, (reason, resp.message)
-        assert ros_client.call(client, good).success          # still serving
-    assert server.alive()
-    ros_client.wait_for(lambda: markers, 5, "planned grasp markers")
-    assert markers[-1].markers[0].action == 3      # DELETEALL, then one cube per grasp
+    return [(request(n=10), "fewer than min_points"),
+            (far, "max_coordinate"),
+            (dup, "field 'z' more than once"),
+            (request(goal_frame="camera_link"), "share one frame"),
+            (request(frame="world"), "must be in 'panda_link0'"),
+            (request(policy="act"), "unknown policy 'act'"),
+            (nan_cloud, "0 finite points"),
+            (huge, "more than max_points"),
+            (truncated, "data holds"),
+            (wrong_type, "datatype"),
+            (bad_prev, "previous grasp")]
 
 
-def test_a_model_answering_nan_gets_a_refusal_not_a_dead_server(launch, ros_client):
-    """A state with some points at 1e20 m (finite) makes the shipped compact policy predict NaN
-    grasps. The server used to convert them outside its error handling and exit with status 1
-    ("fatal: grasp vector has non-finite values"); it must answer success=false with the
-    reason and keep serving. (max_coordinate is opened up so the request reaches the model.)"""
-    server = launch(node_command(
-        "policy_server", params=REPO / "config" / "policy_server.yaml",
-        ros_args=["-p", "policies:=['compact=models/compact']", "-p", "default_policy:=compact",
-                  "-p", "max_coordinate:=1.0e30", "-p", "warmup:=false"]))
-    client = ros_client.service(PredictGrasps, "/sculpt/predict_grasps", timeout=120)
+def test_the_service_refuses_bad_requests_and_any_grasp_outside_the_workspace(tiny_checkpoint):
+    """sculpt_policy.service, what policy_server answers with, without ROS: every bad request
+    is refused naming why; a model answering NaN (the compact policy on a state with points at
+    1e20 m) is refused, not a dead server; the counts /diagnostics reports."""
+    from sculpt_core.diagnostics import ERROR, OK, WARN
+    from sculpt_policy.registry import make_predictor
+    from sculpt_policy.service import PolicyService, ServerParameters
+    cell = load_cell()
+    predictors = {name: make_predictor(spec, cell=cell) for name, spec in (
+        ("tiny", str(tiny_checkpoint)), ("heuristic", "heuristic:radial"),
+        ("compact", "models/compact?sampler=ddim&steps=1&consensus=1"))}
+    logged = []
+    service = PolicyService(predictors, ServerParameters(default_policy="tiny",
+                                                         max_points=100_000),
+                            cell.workspace, cell.base_frame, logged.append, logged.append)
     good = request()
-    assert ros_client.call(client, good).success
-    far = request(seed=5)
+    good.has_previous = True
+    good.previous = vector_to_grasp([0.6, 0.0, 0.13, 0.2, 0.03])
+    response = PredictGrasps.Response()
+    grasps = service.answer(good, response)
+    assert response.success, response.message
+    assert response.inference_time > 0 and len(response.grasps) == len(grasps) <= 4
+    for g in response.grasps:
+        cell.workspace.check_grasp(grasp_to_vector(g))
+    again = PredictGrasps.Response()
+    service.answer(good, again)                             # same seed, same answer
+    assert [grasp_to_vector(g).tolist() for g in again.grasps] == \
+        [grasp_to_vector(g).tolist() for g in response.grasps]
+    for req, reason in bad_requests():
+        response = PredictGrasps.Response()
+        assert service.answer(req, response) is None
+        assert not response.success and reason in response.message, (reason, response.message)
+    assert {s.name: s.level for s in service.statuses("policy_server", "cpu")} == {
+        "policy_server: policies": OK, "policy_server: latency": OK,
+        "policy_server: requests": WARN}
+    # The model answers NaN: refused with the reason (max_coordinate opened up so the request
+    # reaches it), counted as a failure or a refusal, never raised.
+    opened = PolicyService(predictors, ServerParameters(max_coordinate=1.0e30), cell.workspace,
+                           cell.base_frame, logged.append, logged.append)
+    far = request(policy="compact", seed=5)
     points = arrays_to_cloud_points(far.state).astype(np.float64)
     points[:50] *= 1e20
     far.state = arrays_to_cloud(points, "panda_link0", 1)
-    resp = ros_client.call(client, far)
-    assert not resp.success and "non-finite" in resp.message, resp.message
-    again = ros_client.call(client, good)
-    assert again.success, again.message
-    assert again.policy_points == 512                      # the compact model's num_points
-    for g in again.grasps:
-        load_cell().workspace.check_grasp(grasp_to_vector(g))   # finite, inside every limit
+    response = PredictGrasps.Response()
+    assert opened.answer(far, response) is None
+    assert not response.success and "non-finite" in response.message, response.message
+    response = PredictGrasps.Response()
+    assert opened.answer(request(policy="compact"), response) is not None
+    assert response.success and response.policy_points == 512    # the compact model's points
+    ping = PredictGrasps.Response()
+    assert service.answer(PredictGrasps.Request(), ping) is None and not ping.success
+    assert "ping" in ping.message
+    assert ERROR not in {s.level for s in service.statuses("policy_server", "cpu")}
+
+
+@pytest.mark.ros
+def test_the_server_answers_refuses_and_keeps_serving(launch, ros_client, tiny_checkpoint):
+    server = launch(node_command(
+        "policy_server", params=REPO / "config" / "policy_server.yaml",
+        ros_args=["-p", f"policies:=['tiny={tiny_checkpoint}', 'heuristic=heuristic:radial']",
+                  "-p", "default_policy:=tiny", "-p", "max_points:=100000"]))
+    markers = []
+    ros_client.node.create_subscription(MarkerArray, "/sculpt/planned_grasps",
+                                        lambda m: markers.append(m), 1)
+    client = ros_client.service(PredictGrasps, "/sculpt/predict_grasps", timeout=120)
+    good = request()
+    resp = ros_client.call(client, good)
+    assert resp.success and resp.policy_points == 128, resp.message
+    assert ros_client.call(client, request(policy="heuristic")).success
+    for req, reason in bad_requests()[:3]:
+        resp = ros_client.call(client, req)
+        assert not resp.success and reason in resp.message, (reason, resp.message)
+    assert ros_client.call(client, good).success             # still serving
     assert server.alive()
+    ros_client.wait_for(lambda: markers, 5, "planned grasp markers")
+    assert markers[-1].markers[0].action == 3      # DELETEALL, then one cube per grasp

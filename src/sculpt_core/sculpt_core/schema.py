@@ -188,6 +188,9 @@ def _sections_of(cls, annotation: str):
 
 def parse_field(cls, f, value, key, error=ConfigError):
     """One field's value: parsed by its annotation, bounds checked."""
+    if not isinstance(f.type, str):
+        raise TypeError(f"{cls.__name__}.{f.name}: a config dataclass needs its annotations as "
+                        "names (from __future__ import annotations in its module)")
     section = _section_class(cls, f.type)
     if section is not None:
         return build(section, value, key, error)
@@ -257,7 +260,7 @@ def describe(cls, prefix: str = "") -> list[dict]:
     for f in fields(cls):
         if not f.init:
             continue
-        section = _section_class(cls, f.type)
+        section = _section_class(cls, f.type) if isinstance(f.type, str) else None
         if section is not None:
             out += describe(section, f"{prefix}{f.name}.")
             continue
