@@ -14,7 +14,7 @@ setup:
 # OpenMP threads must not busy-wait there. (Benchmarks keep the default policy: PASSIVE makes a
 # 2-thread inference 4x slower.)
 test: setup
-	OMP_WAIT_POLICY=PASSIVE $(PY) -m pytest tests -n 2 --dist loadgroup
+	OMP_WAIT_POLICY=PASSIVE $(PY) -m pytest tests -n 2 --dist loadgroup --durations=15
 
 demo: setup
 	$(VENV)/bin/sculpt-demo $(DEMO_ARGS)

@@ -16,3 +16,4 @@ gripper_driver:
     command_timeout: 60.0        # s per hardware command
     estop_release: true          # after an e-stop: open the fingers and lift straight up off the clay
     diagnostics_period: 1.0      # s between /diagnostics messages (backend, e-stop, gripper)
+    shutdown_wait: 30.0          # s: at SIGINT/SIGTERM mid-grasp, the longest wait for its safe abort (open, retreat)

@@ -10,26 +10,29 @@
        description="the cell's config folder (node parameters, cell.yaml, goals/): $SCULPT_CONFIG_DIR, else the installed one"/>
   <arg name="slowdown" default="1.5"
        description="wall seconds per simulated second (>= 1): slack for the 1 kHz loop on shared cores"/>
+  <!-- at shutdown each node gets SIGINT in the reverse of this file's order (bringup; ros2 launch
+       signals them all at once), then SIGTERM after sigterm_timeout s, SIGKILL sigkill_timeout s
+       later: the driver's safe abort (open, lift out) needs its seconds -->
+  <arg name="sigterm_timeout" default="20" description="s a node has after SIGINT at shutdown before SIGTERM"/>
+  <arg name="sigkill_timeout" default="5" description="s after SIGTERM before SIGKILL"/>
   <set_env name="SCULPT_CONFIG_DIR" value="$(var config)"/>
   <set_env name="FASTRTPS_DEFAULT_PROFILES_FILE" value="$(var config)/fastdds_large_data.xml"/>
   <set_env name="OMP_NUM_THREADS" value="1"/>
   <set_env name="OMP_WAIT_POLICY" value="PASSIVE"/>
 
-  <node pkg="sculpt_sim" exec="franky_sim" name="franky_sim" output="screen">
+  <!-- the simulated robot is the cell: its exit stops everything. The other nodes respawn: a
+       dead one aborts the running episode and the next starts once it is back. -->
+  <node pkg="sculpt_sim" exec="franky_sim" name="franky_sim" output="screen" on_exit="shutdown">
     <param name="hostname" value="127.0.0.1"/>
     <param name="slowdown" value="$(var slowdown)"/>
   </node>
-  <node pkg="sculpt_sim" exec="fake_hardware" name="fake_hardware" output="screen">
+  <node pkg="sculpt_sim" exec="fake_hardware" name="fake_hardware" output="screen"
+        respawn="true" respawn_delay="1.0">
     <param from="$(var config)/fake_hardware.yaml"/>
     <param name="mode" value="follow"/>
   </node>
-  <node pkg="sculpt_perception" exec="cloud_fusion" name="cloud_fusion" output="screen">
-    <param from="$(var config)/cloud_fusion.yaml"/>
-  </node>
-  <node pkg="sculpt_policy" exec="policy_server" name="policy_server" output="screen">
-    <param from="$(var config)/policy_server.yaml"/>
-  </node>
-  <node pkg="sculpt_robot" exec="gripper_driver" name="gripper_driver" output="screen">
+  <node pkg="sculpt_robot" exec="gripper_driver" name="gripper_driver" output="screen"
+        respawn="true" respawn_delay="1.0">
     <param from="$(var config)/gripper_driver.yaml"/>
     <param name="backend" value="franky"/>
     <param name="robot_ip" value="127.0.0.1"/>
@@ -38,7 +41,16 @@
     <!-- franky_sim starts alongside: keep trying to reach it for up to 2 min -->
     <param name="connect_timeout" value="120.0"/>
   </node>
-  <node pkg="sculpt_robot" exec="sculpt_loop" name="sculpt_loop" output="screen">
+  <node pkg="sculpt_perception" exec="cloud_fusion" name="cloud_fusion" output="screen"
+        respawn="true" respawn_delay="1.0">
+    <param from="$(var config)/cloud_fusion.yaml"/>
+  </node>
+  <node pkg="sculpt_policy" exec="policy_server" name="policy_server" output="screen"
+        respawn="true" respawn_delay="1.0">
+    <param from="$(var config)/policy_server.yaml"/>
+  </node>
+  <node pkg="sculpt_robot" exec="sculpt_loop" name="sculpt_loop" output="screen"
+        respawn="true" respawn_delay="1.0">
     <param from="$(var config)/sculpt_loop.yaml"/>
   </node>
 </launch>

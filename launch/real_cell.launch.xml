@@ -10,6 +10,11 @@
 <launch>
   <arg name="config" default="$(env SCULPT_CONFIG_DIR $(find-pkg-share sculpt_bringup)/config)"
        description="the cell's config folder (node parameters, cell.yaml, goals/): $SCULPT_CONFIG_DIR, else the installed one"/>
+  <!-- at shutdown each node gets SIGINT in the reverse of this file's order (bringup; ros2 launch
+       signals them all at once), then SIGTERM after sigterm_timeout s, SIGKILL sigkill_timeout s
+       later: the driver's safe abort (open, lift out) needs its seconds -->
+  <arg name="sigterm_timeout" default="20" description="s a node has after SIGINT at shutdown before SIGTERM"/>
+  <arg name="sigkill_timeout" default="5" description="s after SIGTERM before SIGKILL"/>
   <arg name="robot_ip" default="172.16.0.2" description="the Franka's FCI address"/>
   <arg name="cameras" default="true" description="start the four realsense-ros cameras"/>
   <arg name="policy_server" default="true"
@@ -76,7 +81,20 @@
     </group>
   </group>
 
-  <node pkg="sculpt_perception" exec="cloud_fusion" name="cloud_fusion" output="screen">
+  <!-- the driver does not respawn on the robot: a new one homes the gripper, maybe on clay,
+       and an arm whose driver died wants a person's look: its exit stops the cell. Fusion,
+       the policy and the loop respawn (a dead one aborts the episode; the next starts once it
+       is back). The driver first (stopped last), the loop last (stopped first). -->
+  <node pkg="sculpt_robot" exec="gripper_driver" name="gripper_driver" output="screen"
+        on_exit="shutdown">
+    <param from="$(var config)/gripper_driver.yaml"/>
+    <param name="backend" value="franky"/>
+    <param name="robot_ip" value="$(var robot_ip)"/>
+    <!-- libfranka's default: a real-time kernel -->
+    <param name="realtime_config" value="enforce"/>
+  </node>
+  <node pkg="sculpt_perception" exec="cloud_fusion" name="cloud_fusion" output="screen"
+        respawn="true" respawn_delay="1.0">
     <param from="$(var config)/cloud_fusion.yaml"/>
     <!-- every capture from all four cameras -->
     <param name="min_cameras" value="4"/>
@@ -84,17 +102,11 @@
     <param name="diagnostics.rate_error_hz" value="$(var rate_error_hz)"/>
   </node>
   <node pkg="sculpt_policy" exec="policy_server" name="policy_server" output="screen"
-        if="$(var policy_server)">
+        if="$(var policy_server)" respawn="true" respawn_delay="1.0">
     <param from="$(var config)/policy_server.yaml"/>
   </node>
-  <node pkg="sculpt_robot" exec="gripper_driver" name="gripper_driver" output="screen">
-    <param from="$(var config)/gripper_driver.yaml"/>
-    <param name="backend" value="franky"/>
-    <param name="robot_ip" value="$(var robot_ip)"/>
-    <!-- libfranka's default: a real-time kernel -->
-    <param name="realtime_config" value="enforce"/>
-  </node>
-  <node pkg="sculpt_robot" exec="sculpt_loop" name="sculpt_loop" output="screen">
+  <node pkg="sculpt_robot" exec="sculpt_loop" name="sculpt_loop" output="screen"
+        respawn="true" respawn_delay="1.0">
     <param from="$(var config)/sculpt_loop.yaml"/>
   </node>
 </launch>

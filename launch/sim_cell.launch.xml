@@ -5,6 +5,11 @@
 <launch>
   <arg name="config" default="$(env SCULPT_CONFIG_DIR $(find-pkg-share sculpt_bringup)/config)"
        description="the cell's config folder (node parameters, cell.yaml, goals/): $SCULPT_CONFIG_DIR, else the installed one"/>
+  <!-- at shutdown each node gets SIGINT in the reverse of this file's order (bringup; ros2 launch
+       signals them all at once), then SIGTERM after sigterm_timeout s, SIGKILL sigkill_timeout s
+       later: the driver's safe abort (open, lift out) needs its seconds -->
+  <arg name="sigterm_timeout" default="20" description="s a node has after SIGINT at shutdown before SIGTERM"/>
+  <arg name="sigkill_timeout" default="5" description="s after SIGTERM before SIGKILL"/>
   <set_env name="SCULPT_CONFIG_DIR" value="$(var config)"/>
   <!-- 5 MB clouds over shared memory (over UDP about half of them were lost at 10 Hz) -->
   <set_env name="FASTRTPS_DEFAULT_PROFILES_FILE" value="$(var config)/fastdds_large_data.xml"/>
@@ -12,19 +17,27 @@
   <set_env name="OMP_NUM_THREADS" value="1"/>
   <set_env name="OMP_WAIT_POLICY" value="PASSIVE"/>
 
-  <node pkg="sculpt_sim" exec="fake_hardware" name="fake_hardware" output="screen">
+  <!-- every node respawns: a dead one aborts the running episode (the loop names it) and the
+       next episode starts once it is back. The hardware first, the driver right after it
+       (stopped last but the hardware), the loop last (stopped first). -->
+  <node pkg="sculpt_sim" exec="fake_hardware" name="fake_hardware" output="screen"
+        respawn="true" respawn_delay="1.0">
     <param from="$(var config)/fake_hardware.yaml"/>
   </node>
-  <node pkg="sculpt_perception" exec="cloud_fusion" name="cloud_fusion" output="screen">
-    <param from="$(var config)/cloud_fusion.yaml"/>
-  </node>
-  <node pkg="sculpt_policy" exec="policy_server" name="policy_server" output="screen">
-    <param from="$(var config)/policy_server.yaml"/>
-  </node>
-  <node pkg="sculpt_robot" exec="gripper_driver" name="gripper_driver" output="screen">
+  <node pkg="sculpt_robot" exec="gripper_driver" name="gripper_driver" output="screen"
+        respawn="true" respawn_delay="1.0">
     <param from="$(var config)/gripper_driver.yaml"/>
   </node>
-  <node pkg="sculpt_robot" exec="sculpt_loop" name="sculpt_loop" output="screen">
+  <node pkg="sculpt_perception" exec="cloud_fusion" name="cloud_fusion" output="screen"
+        respawn="true" respawn_delay="1.0">
+    <param from="$(var config)/cloud_fusion.yaml"/>
+  </node>
+  <node pkg="sculpt_policy" exec="policy_server" name="policy_server" output="screen"
+        respawn="true" respawn_delay="1.0">
+    <param from="$(var config)/policy_server.yaml"/>
+  </node>
+  <node pkg="sculpt_robot" exec="sculpt_loop" name="sculpt_loop" output="screen"
+        respawn="true" respawn_delay="1.0">
     <param from="$(var config)/sculpt_loop.yaml"/>
   </node>
 </launch>

@@ -26,7 +26,7 @@ def test_the_watchdog_aborts_a_silent_driver_and_an_overrun():
     now[0] = 9.8
     dog.check()
     now[0] = 10.0
-    with pytest.raises(LoopAborted, match="gripper driver silent for 5.0 s"):
+    with pytest.raises(LoopAborted, match="gripper_driver silent for 5.0 s"):
         dog.check()
     dog.alive()
     now[0] = 12.5

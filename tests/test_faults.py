@@ -1,6 +1,6 @@
-"""Faults during a sculpt episode, each in real processes: a camera unplugged, the policy
-server killed, the driver killed and restarted, cancel and e-stop mid-squeeze, and the
-recording process killed with SIGKILL. (A camera fused around when min_cameras allows is
+"""Faults during a sculpt episode, each in real processes: a camera unplugged, cancel and
+e-stop mid-squeeze, and the recording process killed with SIGKILL. (The policy server and the
+driver killed, as bringup supervises them: test_supervision.py.) (A camera fused around when min_cameras allows is
 cloud_fusion's: tests/test_cloud_fusion_node.py; the capture rules: test_node_libraries.py.)"""
 import time
 
@@ -58,44 +58,6 @@ def test_camera_unplugged_mid_episode_aborts_naming_it(launch, ros_client):
     assert res.status == GoalStatus.STATUS_ABORTED
     assert "capture failed" in res.result.message and "cam2" in res.result.message
     assert 1 <= res.result.grasps_executed < 6 and res.result.chamfer > 0
-
-
-def test_policy_server_killed_mid_episode_no_stale_grasps(launch, ros_client):
-    # A policy predicting chunks of several grasps (compact, one denoising pass an answer), so
-    # that grasps are queued when its server dies. min_grasps 8: no stop token ends the episode
-    # before the kill.
-    procs = launch_graph(
-        launch, SLOW_ARM, sculpt_loop=LOOP + ["-p", "min_grasps:=8"],
-        policy_server=["-p", "policies:=['compact=models/compact?sampler=ddim&steps=1"
-                             "&consensus=1']", "-p", "default_policy:=compact"])
-    handle, feedback = start_sculpt(ros_client, "x", 8)
-    ros_client.wait_for(lambda: feedback, 180, "first grasp")
-    procs["policy_server"].kill()
-    executed_at_kill = len(feedback)
-    res = wait_result(ros_client, handle)
-    assert res.status == GoalStatus.STATUS_ABORTED
-    assert "policy" in res.result.message or "prediction" in res.result.message
-    # At most the grasp already under way when the server died; nothing queued after it.
-    assert res.result.grasps_executed <= executed_at_kill + 1
-
-
-def test_driver_killed_mid_squeeze_then_restarted(launch, ros_client):
-    procs = launch_graph(launch, SLOW_ARM, sculpt_loop=LOOP)
-    handle, _ = start_sculpt(ros_client, "x", 5)
-    wait_squeezing(ros_client)
-    procs["gripper_driver"].kill()
-    t0 = time.monotonic()
-    res = wait_result(ros_client, handle, 60)
-    assert res.status == GoalStatus.STATUS_ABORTED
-    assert "gripper driver silent" in res.result.message
-    assert time.monotonic() - t0 < 30
-    pose, width = hardware_state(ros_client)
-    assert pose[2] < 0.2 and width < OPEN          # left down in the clay, fingers closed
-    launch_node(launch, "gripper_driver")
-    result, _ = sculpt(ros_client, "x", 1)          # lifts out first, then sculpts
-    assert result.success and result.grasps_executed == 1
-    pose, width = hardware_state(ros_client)
-    assert width == pytest.approx(OPEN) and pose[2] == pytest.approx(OBSERVATION_Z)
 
 
 def test_cancel_then_estop_mid_squeeze_each_free_the_clay(launch, ros_client):

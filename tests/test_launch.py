@@ -1,6 +1,8 @@
 """The launch files and the launch XML reader behind `bringup` (sculpt_bringup.launch_xml): what
 it starts from each shipped file, the ros2 launch semantics it keeps, the errors it names."""
+import os
 import re
+import time
 from pathlib import Path
 
 import pytest
@@ -70,10 +72,15 @@ def test_every_node_of_the_shipped_files_exists_and_names_parameters_it_has(name
 
 def test_the_simulated_cell_is_the_five_nodes_with_their_parameters_files():
     plan = plan_of("sim_cell")
+    # the hardware, then its driver (stopped last but the hardware), the loop last (stopped
+    # first); all respawn
     assert [(n.package, n.executable) for n in plan.nodes] == [
-        ("sculpt_sim", "fake_hardware"), ("sculpt_perception", "cloud_fusion"),
-        ("sculpt_policy", "policy_server"), ("sculpt_robot", "gripper_driver"),
+        ("sculpt_sim", "fake_hardware"), ("sculpt_robot", "gripper_driver"),
+        ("sculpt_perception", "cloud_fusion"), ("sculpt_policy", "policy_server"),
         ("sculpt_robot", "sculpt_loop")]
+    assert all(n.respawn and n.respawn_delay == 1.0 and not n.shutdown_on_exit
+               for n in plan.nodes)
+    assert plan.variables["sigterm_timeout"] == "20"
     fusion = by_name(plan)["cloud_fusion"]
     assert fusion.ros_arguments() == ["--ros-args", "-r", "__node:=cloud_fusion",
                                       "--params-file", str(REPO / "config/cloud_fusion.yaml")]
@@ -82,8 +89,11 @@ def test_the_simulated_cell_is_the_five_nodes_with_their_parameters_files():
 
 def test_the_rehearsal_drives_franky_sim_through_the_franky_backend():
     nodes = by_name(plan_of("franky_sim_cell", {"slowdown": "2.0"}))
-    assert list(nodes) == ["franky_sim", "fake_hardware", "cloud_fusion", "policy_server",
-                           "gripper_driver", "sculpt_loop"]
+    assert list(nodes) == ["franky_sim", "fake_hardware", "gripper_driver", "cloud_fusion",
+                           "policy_server", "sculpt_loop"]
+    # the simulated robot is the cell: its exit stops it; everything else respawns
+    assert nodes["franky_sim"].shutdown_on_exit and not nodes["franky_sim"].respawn
+    assert all(n.respawn for name, n in nodes.items() if name != "franky_sim")
     assert nodes["franky_sim"].parameters == (("hostname", "127.0.0.1"), ("slowdown", "2.0"))
     assert nodes["fake_hardware"].parameters[1:] == (("mode", "follow"),)
     assert nodes["gripper_driver"].parameters[1:] == (
@@ -93,8 +103,12 @@ def test_the_rehearsal_drives_franky_sim_through_the_franky_backend():
 
 def test_the_real_cell_starts_four_realsense_cameras_and_the_franky_driver():
     plan = plan_of("real_cell", {**SERIALS, "robot_ip": "192.168.1.7"})
-    assert [n.name for n in plan.nodes] == ["cloud_fusion", "policy_server", "gripper_driver",
+    assert [n.name for n in plan.nodes] == ["gripper_driver", "cloud_fusion", "policy_server",
                                             "sculpt_loop"]
+    # a dead driver stops the robot cell (a new one would home the gripper, maybe on clay)
+    assert [n.name for n in plan.nodes if n.shutdown_on_exit] == ["gripper_driver"]
+    assert [n.name for n in plan.nodes if n.respawn] == ["cloud_fusion", "policy_server",
+                                                        "sculpt_loop"]
     assert by_name(plan)["gripper_driver"].parameters[1:] == (
         ("backend", "franky"), ("robot_ip", "192.168.1.7"), ("realtime_config", "enforce"))
     # realsense2_camera is not installed here: each include is reported with its command
@@ -247,6 +261,10 @@ def test_included_launch_xml_runs_with_its_arguments_like_ros2_launch(tmp_path):
     ('<node pkg="p" exec="$(find-pkg-share nope)"/>', r":2: package 'nope' not found"),
     ('<include file="/nowhere/a.launch.xml"/>', r":2: no launch file /nowhere/a.launch.xml"),
     ('<node pkg="p" exec="e">', r":3: mismatched tag"),
+    ('<node pkg="p" exec="e" respawn="yes"/>', r":2: respawn='yes': true, false, 1 or 0"),
+    ('<node pkg="p" exec="e" respawn="true" respawn_delay="-1"/>',
+     r":2: respawn_delay='-1': a number of seconds >= 0"),
+    ('<node pkg="p" exec="e" on_exit="restart"/>', r":2: on_exit='restart': bringup reads"),
 ])
 def test_what_bringup_cannot_read_is_an_error_naming_file_and_line(tmp_path, body, message):
     path = write(tmp_path, "bad.launch.xml", body)
@@ -262,7 +280,7 @@ def test_bringup_appends_overrides_and_refuses_unknown_nodes(tmp_path):
                         str(REPO / "config/policy_server.yaml"), "-p", "warmup:=false"]
     assert env["HOME"] == "/home/lab" and env["OMP_WAIT_POLICY"] == "PASSIVE"
     with pytest.raises(ValueError, match="overrides for policyserver: sim_cell.launch.xml "
-                                         "starts fake_hardware, cloud_fusion"):
+                                         "starts fake_hardware, gripper_driver"):
         Bringup("sim_cell", {"policyserver": []}, env=ENV)
     assert parse_launch_arguments(["a:=1", "b:=x:=y"]) == {"a": "1", "b": "x:=y"}
     with pytest.raises(ValueError, match="'robot_ip' is not NAME:=VALUE"):
@@ -275,3 +293,88 @@ def test_the_bringup_command_exits_with_the_reason(capsys):
     assert exit_.value.code == 2
     assert re.search(r"bringup: .*real_cell.launch.xml:\d+: launch argument 'cam2_serial' is "
                      r"required", capsys.readouterr().err)
+
+
+# A node for the supervision tests: logs its start and its stop (SIGINT: 0.3 s to exit, as a
+# node's graceful stop takes time), or exits by itself with EXIT_CODE after LIFE s; STUBBORN
+# ignores SIGINT and SIGTERM.
+FAKE_NODE = """#!{python}
+import os, signal, sys, time
+name = os.environ["FAKE_NAME"]
+log = open(os.environ["FAKE_LOG"], "a", buffering=1)
+log.write(f"start {{name}}\\n")
+def stop(*_):
+    time.sleep(0.3)
+    log.write(f"stop {{name}}\\n")
+    sys.exit(0)
+signal.signal(signal.SIGINT, signal.SIG_IGN if os.environ.get("STUBBORN") else stop)
+signal.signal(signal.SIGTERM, signal.SIG_IGN if os.environ.get("STUBBORN") else stop)
+life = float(os.environ.get("LIFE", "1e9"))
+time.sleep(life)
+sys.exit(int(os.environ.get("EXIT_CODE", "0")))
+"""
+
+
+def fake_launch(tmp_path, monkeypatch, nodes: str):
+    """A launch file of fake nodes (``<node pkg="fake" exec="fake_node" .../>`` with set_env
+    FAKE_NAME ... before each), the executable on PATH; (path, log path)."""
+    import stat
+    import sys
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    exe = bin_dir / "fake_node"
+    exe.write_text(FAKE_NODE.format(python=sys.executable))
+    exe.chmod(exe.stat().st_mode | stat.S_IEXEC)
+    monkeypatch.setenv("PATH", f"{bin_dir}:{os.environ['PATH']}")
+    log = tmp_path / "nodes.log"
+    return write(tmp_path, "fake.launch.xml", f'<set_env name="FAKE_LOG" value="{log}"/>\n'
+                 + nodes), log
+
+
+def fake_node(name: str, attrs: str = "", **env) -> str:
+    sets = "".join(f'<set_env name="{k}" value="{v}"/>' for k, v in
+                   {"FAKE_NAME": name, "LIFE": "1e9", "EXIT_CODE": "0", "STUBBORN": "",
+                    **env}.items())
+    return f'{sets}<node pkg="fake" exec="fake_node" name="{name}" {attrs}/>\n'
+
+
+def wait_until(predicate, timeout=10.0):
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, "not within the timeout"
+        time.sleep(0.05)
+
+
+def test_bringup_respawns_keeps_the_rest_and_stops_in_reverse_order(tmp_path, monkeypatch):
+    path, log = fake_launch(tmp_path, monkeypatch, fake_node("hardware") + fake_node(
+        "crasher", 'respawn="true" respawn_delay="0.2"', LIFE="0.3", EXIT_CODE="3") +
+        fake_node("one_shot", LIFE="0.2") + fake_node("loop"))
+    cell = Bringup(str(path), echo=False)
+    cell.start()
+    wait_until(lambda: cell.processes["crasher"].starts >= 3)
+    assert ("crasher", 3) in cell.exits and ("one_shot", 0) in cell.exits
+    assert not cell.finished.is_set() and cell.processes["one_shot"].starts == 1
+    codes = cell.stop()
+    stops = [line.split()[1] for line in log.read_text().splitlines()
+             if line.startswith("stop")]
+    assert stops == ["loop", "hardware"]          # one by one, the file's order reversed
+    assert codes["loop"] == codes["hardware"] == 0
+    starts = cell.processes["crasher"].starts
+    time.sleep(0.5)
+    assert cell.processes["crasher"].starts == starts      # no respawn once stopping
+
+
+def test_bringup_ends_when_a_shutdown_node_exits_and_escalates_to_sigkill(tmp_path,
+                                                                         monkeypatch):
+    path, log = fake_launch(
+        tmp_path, monkeypatch, '<arg name="sigterm_timeout" default="0.3"/>'
+        '<arg name="sigkill_timeout" default="0.3"/>' + fake_node("stubborn", STUBBORN="1")
+        + fake_node("robot", 'on_exit="shutdown"', LIFE="0.5", EXIT_CODE="2"))
+    cell = Bringup(str(path), echo=False)
+    cell.start()
+    assert cell.finished.wait(10)
+    assert cell.shutdown_reason == "robot exited (code 2; on_exit=shutdown)"
+    t0 = time.monotonic()
+    codes = cell.stop()
+    assert codes == {"stubborn": -9, "robot": 2}   # SIGINT, SIGTERM ignored: SIGKILL
+    assert 0.5 < time.monotonic() - t0 < 5

@@ -3,8 +3,8 @@ starts what `ros2 launch` would start from the same file.
 
 Tags: ``launch``; ``arg`` (a declaration: name, default, description; inside ``include``: name,
 value); ``let``; ``set_env``; ``group`` (scoped unless scoped="false"); ``include`` (file, arg
-children); ``node`` (pkg, exec, name, output, args; ``param`` children: from=FILE, or
-name + value). ``if`` / ``unless`` on any of them. Substitutions, nested: ``$(var NAME)``,
+children); ``node`` (pkg, exec, name, output, args, respawn, respawn_delay, on_exit="shutdown"; ``param``
+children: from=FILE, or name + value). ``if`` / ``unless`` on any of them. Substitutions, nested: ``$(var NAME)``,
 ``$(env NAME [DEFAULT])``, ``$(find-pkg-share PKG)``. As in ros2 launch, an arg given on the
 command line or by an include wins over the declared default, include arguments stay set after
 the include (wrap it in a group to scope them), and the last set_env before a node is what it
@@ -37,6 +37,9 @@ class NodeLaunch:
     parameters: tuple                   # in order: a parameters file (str) or (name, value)
     environment: Mapping[str, str]      # what set_env set before this node
     source: str                         # file:line
+    respawn: bool = False               # started again whenever it exits (not at shutdown)
+    respawn_delay: float = 0.0          # s between the exit and the new start
+    shutdown_on_exit: bool = False      # on_exit="shutdown": its exit stops the whole launch
 
     def ros_arguments(self) -> list[str]:
         """The node's ROS arguments as launch_ros passes them (name remap, parameters)."""
@@ -199,7 +202,8 @@ _ACTIONS = {
     "set_env": ({"name", "value"}, {"name", "value"}),
     "group": ({"scoped"}, set()),
     "include": ({"file"}, {"file"}),
-    "node": ({"pkg", "exec", "name", "output", "args"}, {"pkg", "exec"}),
+    "node": ({"pkg", "exec", "name", "output", "args", "respawn", "respawn_delay", "on_exit"},
+             {"pkg", "exec"}),
 }
 _CONDITIONS = {"if", "unless"}
 # the children of the actions that are not groups: parent tag -> {tag: (attributes, required)}
@@ -304,6 +308,14 @@ class _Reader:
                     return False
         return True
 
+    def _boolean(self, element: _Element, attr: str, scope: _Scope) -> bool:
+        if attr not in element.attrs:
+            return False
+        value = self._value(element, attr, scope).strip().lower()
+        if value not in ("true", "false", "1", "0"):
+            self._fail(element, f"{attr}={value!r}: true, false, 1 or 0")
+        return value in ("true", "1")
+
     # -- actions
 
     def _check_structure(self, elements: list) -> None:
@@ -394,7 +406,22 @@ class _Reader:
                                    self._value(param, "value", scope)))
             else:
                 self._fail(param, "<param> needs from=FILE, or a name and a value")
+        respawn = self._boolean(element, "respawn", scope)
+        delay = self._value(element, "respawn_delay", scope) \
+            if "respawn_delay" in element.attrs else "0"
+        try:
+            respawn_delay = float(delay)
+        except ValueError:
+            respawn_delay = -1.0
+        if not respawn_delay >= 0.0:
+            self._fail(element, f"respawn_delay={delay!r}: a number of seconds >= 0")
+        on_exit = self._value(element, "on_exit", scope) if "on_exit" in element.attrs else ""
+        if on_exit not in ("", "shutdown"):
+            self._fail(element, f"on_exit={on_exit!r}: bringup reads on_exit=\"shutdown\"")
+        if respawn and on_exit:
+            self._fail(element, "respawn and on_exit=\"shutdown\" together: choose one")
         self.plan.nodes.append(NodeLaunch(
+            respawn=respawn, respawn_delay=respawn_delay, shutdown_on_exit=bool(on_exit),
             package=self._value(element, "pkg", scope),
             executable=self._value(element, "exec", scope),
             name=self._value(element, "name", scope) if "name" in element.attrs else None,

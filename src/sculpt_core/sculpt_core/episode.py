@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 from .diagnostics import OK, WARN, Status
@@ -43,6 +43,13 @@ class EpisodeOutcome:
         status = "canceled" if cancel_requested else "aborted"
         return cls._with_metrics(status, str(error), error.partial)
 
+    def interrupted(self, reason: str) -> "EpisodeOutcome":
+        """The outcome of an episode that its node's shutdown ended: aborted, with the reason
+        first (a shutdown is not the operator's cancel)."""
+        if self.status == "succeeded":
+            return self
+        return replace(self, status="aborted", message=f"{reason}: {self.message}")
+
     @classmethod
     def _with_metrics(cls, status, message, result: LoopResult | None) -> "EpisodeOutcome":
         if result is None or not result.metrics:
@@ -72,7 +79,7 @@ class GraspWatchdog:
     def check(self) -> None:
         now = self.clock()
         if now - self.last_sign > self.stall_timeout:
-            raise LoopAborted(f"gripper driver silent for {self.stall_timeout} s mid-grasp "
+            raise LoopAborted(f"gripper_driver silent for {self.stall_timeout} s mid-grasp "
                               "(driver down?); check the arm before resuming")
         if now - self.started > self.total_timeout:
             raise LoopAborted(f"execute_grasp: no result within {self.total_timeout} s")

@@ -1,6 +1,7 @@
-"""Shared process plumbing for the project's nodes: init, spin, clean exit on SIGINT/SIGTERM."""
+"""Shared process plumbing for the project's nodes: init, spin, a graceful exit on SIGINT/SIGTERM."""
 from __future__ import annotations
 
+import signal
 import sys
 import threading
 import time
@@ -10,6 +11,9 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+SIGNAL_CHECK_S = 0.1     # the executor's longest wait: how soon a signal is handled
 
 # Latched topics (the clay cloud, the loop's states): a late subscriber gets the last one.
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -17,30 +21,44 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 
 
 def run_node(make_node: Callable[[], Node], argv=None, threads: int = 4) -> int:
-    """Run one node until Ctrl-C / SIGTERM; returns the process exit code.
+    """Run one node until SIGINT / SIGTERM; returns the process exit code.
 
     A MultiThreadedExecutor lets nodes put slow callbacks (inference, grasps) in their own
-    callback group and stay responsive to other requests meanwhile.
+    callback group and stay responsive to other requests meanwhile. The first SIGINT or SIGTERM
+    runs the node's ``shutdown_gracefully()``, when it has one, while the executor keeps
+    serving (the loop ends its episode with a reason and closes its bag; the driver aborts a
+    grasp safely, which needs its hardware's answers); a second signal ends the process at once.
     """
-    # rclpy's own handlers (SIGINT and SIGTERM) wake the executor and shut the context down:
-    # a Python-level handler would only run once the blocking wait returns, i.e. never.
-    rclpy.init(args=argv if argv is not None else sys.argv)
+    # Our own handlers: rclpy's would shut the context down at the first signal, before a
+    # graceful stop could talk to anyone. The executor spins in short waits so that they run.
+    rclpy.init(args=argv if argv is not None else sys.argv,
+               signal_handler_options=SignalHandlerOptions.NO)
+    requested, forced = threading.Event(), threading.Event()
+
+    def on_signal(signum, frame):
+        (forced if requested.is_set() else requested).set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
     node = None
     code = 0
     try:
         node = make_node()
         executor = MultiThreadedExecutor(num_threads=threads)
         executor.add_node(node)
-        executor.spin()
+        while not requested.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=SIGNAL_CHECK_S)
+        graceful = getattr(node, "shutdown_gracefully", None)
+        if graceful is not None and rclpy.ok():
+            stopping = threading.Thread(target=graceful, daemon=True)
+            stopping.start()
+            while stopping.is_alive() and not forced.is_set():
+                executor.spin_once(timeout_sec=SIGNAL_CHECK_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # start-up errors (bad parameters) end the process with a reason
-        if node is not None and not rclpy.ok():
-            pass        # a callback caught mid-shutdown (SIGINT/SIGTERM): a clean exit
-        else:
-            print(f"[{getattr(node, 'get_name', lambda: 'node')()}] fatal: {exc}",
-                  file=sys.stderr)
-            code = 1
+        print(f"[{getattr(node, 'get_name', lambda: 'node')()}] fatal: {exc}", file=sys.stderr)
+        code = 1
     finally:
         if node is not None:
             close = getattr(node, "close", None)

@@ -47,6 +47,8 @@ class DriverParameters(ArmParameters):
                                   "straight up off the clay")
     diagnostics_period: float = setting(1.0, above=0.0, unit="s",
                                         description="between /diagnostics messages")
+    shutdown_wait: float = setting(30.0, above=0.0, unit="s", description="at SIGINT / SIGTERM "
+                                   "mid-grasp: the longest wait for its safe abort before exit")
 
     def check(self, key: str) -> None:
         from sculpt_core.schema import ConfigError

@@ -12,6 +12,8 @@ restarted driver dropped is followed by its feedback.
 from __future__ import annotations
 
 import threading
+from typing import Callable
+
 import numpy as np
 from sculpt_msgs.action import ExecuteGrasp
 from sculpt_msgs.srv import PredictGrasps
@@ -53,8 +55,10 @@ class CellSteps:
             else None
         self.state_pub = node.create_publisher(PointCloud2, STATE_TOPIC, LATCHED)
         self.driver = EndpointWatch()
+        self.policy = EndpointWatch()
         self.recorder = None          # the running episode's EpisodeRecorder, or None
-        self.episode = None           # the running Sculpt goal handle (its cancel request)
+        # whether the running episode is to end (its cancel, or the node's shutdown)
+        self.cancel_requested: Callable[[], bool] = lambda: False
         self.seed = 0                 # the episode's seed (0: random sampling)
 
     def now_ns(self) -> int:
@@ -90,7 +94,10 @@ class CellSteps:
     def predict(self, state: Observation, goal: Observation, previous) -> Prediction:
         self.monitor.state = "predicting"
         if not wait_until_ready(self.predict_client, self.timeouts.server_wait):
-            raise LoopAborted(f"policy service {PREDICT_SERVICE} is not available")
+            raise LoopAborted(f"policy_server ({PREDICT_SERVICE}) is not available")
+        if self.monitor.predictions == 0:
+            self.policy = EndpointWatch()         # the server this episode's plans come from
+        self._same_policy_server()
         self.monitor.predictions += 1
         request = PredictGrasps.Request(
             policy=self.monitor.policy, seed=prediction_seed(self.seed, self.monitor.predictions),
@@ -99,7 +106,7 @@ class CellSteps:
         if previous is not None:
             request.previous = vector_to_grasp(previous)
         response = _wait(self.predict_client.call_async(request), self.timeouts.predict,
-                         "prediction")
+                         "policy_server prediction")
         if not response.success:
             raise LoopAborted(f"prediction failed: {response.message}")
         grasps = np.array([grasp_to_vector(g) for g in response.grasps]).reshape(-1, 5)
@@ -107,18 +114,30 @@ class CellSteps:
 
     def confirm_policy(self) -> None:
         """Ping the policy server (an empty request, answered at once with success=false)."""
+        self._same_policy_server()
         try:
             wait_future(self.predict_client.call_async(PredictGrasps.Request()),
                         self.timeouts.policy_ping, "policy ping")
         except TimeoutError:
-            raise LoopAborted(f"policy server not answering within "
+            raise LoopAborted(f"policy_server not answering within "
                               f"{self.timeouts.policy_ping} s; the rest of its chunk is not "
                               "executed") from None
+
+    def _same_policy_server(self) -> None:
+        """LoopAborted when another policy_server process answers than the one this episode
+        started with (a respawned one): its plans were for the states the dead one saw. The
+        server's identity: the DDS GIDs of its reply writer (rr/<service>Reply, the ROS 2 DDS
+        naming of a service's topics)."""
+        endpoints = {bytes(info.endpoint_gid) for info in self.node.get_publishers_info_by_topic(
+            f"rr{PREDICT_SERVICE}Reply", no_mangle=True)}
+        if self.policy.renewed(endpoints):
+            raise LoopAborted("policy_server restarted mid-episode (a new process answers "
+                              f"{PREDICT_SERVICE}); nothing more of this episode's plan runs")
 
     def execute_grasp(self, grasp) -> int:
         self.monitor.state = "executing"
         if not self._driver_ready():
-            raise LoopAborted(f"gripper driver {EXECUTE_ACTION} is not available")
+            raise LoopAborted(f"gripper_driver ({EXECUTE_ACTION}) is not available")
         watchdog = GraspWatchdog(self.timeouts.execute_stall, self.timeouts.execute)
         try:
             goal = self.grasps.send_goal(
@@ -129,7 +148,7 @@ class CellSteps:
         except TimeoutError as exc:
             raise LoopAborted(f"execute_grasp {exc}") from None
         if not goal.accepted:
-            raise LoopAborted("gripper driver rejected the grasp (busy or e-stop active)")
+            raise LoopAborted("gripper_driver rejected the grasp (busy or e-stop active)")
         try:
             result = self._wait_result(goal, watchdog).result
         finally:
@@ -143,8 +162,6 @@ class CellSteps:
             self.recorder.grasp(vector_to_grasp(grasp), end)
         return end
 
-    def cancel_requested(self) -> bool:
-        return self.episode is not None and self.episode.is_cancel_requested
 
     def _driver_ready(self) -> bool:
         """Ready, and settled when the driver is new (restarted): a stale entry of a killed

@@ -4,7 +4,8 @@ ROS wiring only, over sculpt_core.executor.PlanExecutor (planning from the measu
 cancel, e-stop, safe aborts: see there) and an arm from sculpt_robot.backends (``sim``:
 fake_hardware's HardwareCommand service; ``franky``: a Franka through franky-control).
 Parameters: sculpt_robot.arm_parameters.DriverParameters. One goal at a time (others are
-rejected, with the reason logged); feedback per phase; cancel is a safe abort;
+rejected, with the reason logged); feedback per phase; cancel is a safe abort, and so is
+SIGINT / SIGTERM mid-grasp: the process exits once the hand is out of the clay;
 /sculpt/estop (std_srvs/Trigger) stops motion at once, then (``estop_release``) opens the
 fingers and lifts straight up, and goals are refused until /sculpt/reset_estop. Grasps
 outside the cell config's workspace are aborted with the limit they break, whoever sends
@@ -13,6 +14,9 @@ them. After each squeeze the measured hand pose and finger width go out on ``squ
 (PlanExecutor.statuses).
 """
 from __future__ import annotations
+
+import threading
+import time
 
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
@@ -31,6 +35,8 @@ from sculpt_msgs_py.runtime import run_node
 from .arm_parameters import DriverParameters
 from .backends import hardware_id, make_arm
 
+RESULT_FLUSH_S = 0.5     # after the grasp's end: rclpy sends its result once execute returns
+
 
 class GripperDriver(Node):
     def __init__(self):
@@ -39,6 +45,8 @@ class GripperDriver(Node):
         cell = load_cell(p.cell_config)
         arm = make_arm(self, p, cell, ReentrantCallbackGroup(), **p.franky_options())
         self.backend_name, self.hardware_id = p.backend, hardware_id(p)
+        self.shutdown_wait = p.shutdown_wait
+        self.stopping = threading.Event()     # shutting down: the grasp aborts, goals refused
         self.squeezes = self.create_publisher(Grasp, p.squeeze_topic, 10)
         self.executor_ = PlanExecutor(arm, cell, p.estop_release, self.get_logger().warning,
                                       on_squeeze=self._publish_squeeze)
@@ -60,7 +68,8 @@ class GripperDriver(Node):
                                     width=float(width)))
 
     def on_goal(self, goal_request):
-        refusal = self.executor_.refusal()
+        refusal = "the driver is shutting down" if self.stopping.is_set() else \
+            self.executor_.refusal()
         if refusal:
             self.get_logger().warning(f"rejecting grasp: {refusal}")
             return GoalResponse.REJECT
@@ -73,7 +82,10 @@ class GripperDriver(Node):
 
         outcome = self.executor_.execute_grasp(
             grasp_to_vector(goal_handle.request.grasp), goal_handle.request.speed_scale,
-            lambda: goal_handle.is_cancel_requested, feedback)
+            lambda: goal_handle.is_cancel_requested or self.stopping.is_set(), feedback)
+        if self.stopping.is_set() and outcome.status == "canceled":
+            outcome.status = "aborted"
+            outcome.message = f"gripper_driver shutting down: {outcome.message}"
         if outcome.status == "succeeded":
             goal_handle.succeed()
         elif outcome.status == "canceled":
@@ -100,6 +112,20 @@ class GripperDriver(Node):
             response.success, response.message = False, f"reset failed: {exc}"
             self.get_logger().error(response.message)
         return response
+
+    def shutdown_gracefully(self) -> None:
+        """SIGINT / SIGTERM (run_node): a grasp under way is aborted as a cancel is (fingers
+        opened, hand retreated), and the process exits once the hand is out of the clay."""
+        self.stopping.set()
+        if not self.executor_.busy.locked():
+            return
+        self.get_logger().warning("shutting down mid-grasp: opening and retreating first")
+        if self.executor_.busy.acquire(timeout=self.shutdown_wait):
+            self.executor_.busy.release()
+            time.sleep(RESULT_FLUSH_S)
+        else:
+            self.get_logger().error(f"the grasp did not end within {self.shutdown_wait} s of "
+                                    "the shutdown request")
 
     def close(self) -> None:
         """At shutdown (run_node): the robot connection is dropped."""

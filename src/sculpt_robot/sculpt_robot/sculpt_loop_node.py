@@ -4,7 +4,9 @@ ROS wiring only: parameters (sculpt_robot.loop_parameters), the loop (sculpt_cor
 the cell's servers (sculpt_robot.cell_steps), episodes recorded with sculpt_robot.recorder.
 Goal: a cloud, or ``goal_name`` from config/goals/. Feedback after every grasp with the
 Chamfer distance to the goal; the result carries the final CD, EMD and Hausdorff. Cancel
-cancels the grasp in progress too and ends the episode. One episode at a time. Starting the
+cancels the grasp in progress too and ends the episode. One episode at a time. SIGINT /
+SIGTERM mid-episode ends it the same way, reported as aborted ("sculpt_loop shutting down"),
+with its bag closed, before the process exits. Starting the
 node loads no model (no torch): policies live in policy_server.
 
 /diagnostics (every ``diagnostics_period``): ``sculpt_loop: episode`` and ``sculpt_loop:
@@ -13,6 +15,7 @@ servers`` (sculpt_core.episode.EpisodeMonitor).
 from __future__ import annotations
 
 import threading
+import time
 
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
@@ -33,6 +36,9 @@ from .cell_steps import CellSteps
 from .loop_parameters import LoopParameters
 from .recorder import EpisodeRecorder
 
+SHUTDOWN_REASON = "sculpt_loop shutting down"
+RESULT_FLUSH_S = 0.5     # after the episode's end: rclpy sends its result once execute returns
+
 
 class SculptLoopNode(Node):
     def __init__(self):
@@ -47,6 +53,7 @@ class SculptLoopNode(Node):
                                ReentrantCallbackGroup())
         self.steps.seed = p.seed
         self.busy = threading.Lock()
+        self.stopping = threading.Event()
         self.server = ActionServer(self, Sculpt, "/sculpt/sculpt", self.execute,
                                    goal_callback=self.on_goal,
                                    cancel_callback=lambda _: CancelResponse.ACCEPT,
@@ -57,6 +64,9 @@ class SculptLoopNode(Node):
         self.get_logger().info("sculpt loop on /sculpt/sculpt")
 
     def on_goal(self, request):
+        if self.stopping.is_set():
+            self.get_logger().warning("rejecting sculpt goal: the loop is shutting down")
+            return GoalResponse.REJECT
         if self.busy.locked():
             self.get_logger().warning("rejecting sculpt goal: an episode is running")
             return GoalResponse.REJECT
@@ -84,7 +94,8 @@ class SculptLoopNode(Node):
         with self.busy:
             self.monitor.start(request.goal_name or f"cloud of {cloud_size(request.goal)} "
                                "points", request.policy, self.steps.now_ns())
-            self.steps.episode = goal_handle
+            interrupted = lambda: goal_handle.is_cancel_requested or self.stopping.is_set()
+            self.steps.cancel_requested = interrupted
             try:
                 goal = self.resolve_goal(request)
                 if self.recorder is not None:
@@ -94,18 +105,31 @@ class SculptLoopNode(Node):
                                 self.steps.execute_grasp,
                                 self.params.loop_settings(request.max_grasps),
                                 lambda rec: self._feedback(goal_handle, rec),
-                                lambda: goal_handle.is_cancel_requested,
-                                with_emd=self.params.compute_emd,
+                                interrupted, with_emd=self.params.compute_emd,
                                 confirm_policy=self.steps.confirm_policy)
                 outcome = EpisodeOutcome.finished(result)
             except LoopAborted as exc:
-                outcome = EpisodeOutcome.failed(exc, goal_handle.is_cancel_requested)
+                outcome = EpisodeOutcome.failed(exc, interrupted())
             finally:
-                self.steps.episode = self.steps.recorder = None
+                self.steps.recorder = None
+                self.steps.cancel_requested = lambda: False
                 if self.recorder is not None:
                     self.recorder.close()
+            if self.stopping.is_set():
+                outcome = outcome.interrupted(SHUTDOWN_REASON)
             self.monitor.end(outcome)
         return self._finish(goal_handle, outcome)
+
+    def shutdown_gracefully(self) -> None:
+        """SIGINT / SIGTERM (run_node): the running episode ends as a cancel would (its grasp
+        aborted safely by the driver), reported aborted with the reason; its bag is closed."""
+        self.stopping.set()
+        if not self.busy.locked():
+            return
+        self.get_logger().warning("shutting down mid-episode: ending it first")
+        if self.busy.acquire(timeout=self.params.timeouts().execute):
+            self.busy.release()
+            time.sleep(RESULT_FLUSH_S)
 
     def _feedback(self, goal_handle, record) -> None:
         goal_handle.publish_feedback(Sculpt.Feedback(
