@@ -38,3 +38,17 @@ python3-taichi-pip:
   ubuntu:
     pip:
       packages: [taichi]
+python3-mcap-pip:
+  debian:
+    pip:
+      packages: [mcap]
+  ubuntu:
+    pip:
+      packages: [mcap]
+python3-mcap-ros2-support-pip:
+  debian:
+    pip:
+      packages: [mcap-ros2-support]
+  ubuntu:
+    pip:
+      packages: [mcap-ros2-support]

@@ -16,6 +16,7 @@ from helpers.cell_graph import CONFIG, launch_node, sculpt
 from helpers.ros_harness import VENV_BIN, node_command
 from sculpt_core.cell_config import load_cell
 from sculpt_core.goals import load_goal
+from sculpt_core.conventions import yaw_difference
 from sculpt_msgs_py.grasp import grasp_to_vector
 from sculpt_msgs_py.point_cloud2 import arrays_to_cloud, cloud_to_arrays
 from sculpt_core.demo_files import read_demos
@@ -87,10 +88,6 @@ def check_taught_episodes(demos, episodes, teach_log):
     node_log = [line for line in teach_log.splitlines() if "after the release" in line]
     assert len(node_log) == 4, teach_log[-3000:]
     print("teach node:", *(line.split("]: ")[-1] for line in node_log), sep="\n  ")
-
-
-def yaw_difference(a, b):
-    return abs(math.remainder(a - b, math.pi))
 
 
 def test_taught_demonstrations_train_a_policy_that_sculpts(launch, ros_domain, ros_client,

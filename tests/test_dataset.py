@@ -9,7 +9,7 @@ import pytest
 
 from sculpt_msgs_py.grasp import vector_to_grasp
 from sculpt_msgs_py.point_cloud2 import arrays_to_cloud
-from sculpt_core.demo_files import DatasetError, read_demos, write_demo
+from sculpt_core.demo_files import DatasetError, read_demos, split_of, write_demo
 from sculpt_data.dataset_cli import episode_demo, main as dataset_main
 from sculpt_robot.recorder import EpisodeRecorder
 
@@ -238,6 +238,46 @@ def test_from_bags_skips_originals_and_names_bad_episodes_without_a_half_written
     assert not (tmp_path / "none").exists()
 
 
+def test_from_bags_twice_holds_each_episode_once(tmp_path, capsys):
+    """The project's fixture converted twice into one dataset, and once more under another
+    directory name: one trajectory; --again adds it once more."""
+    out = tmp_path / "data"
+    assert dataset_main(["from-bags", str(FIXTURE), "--out", str(out), "--shape", "x"]) == 0
+    assert dataset_main(["from-bags", str(FIXTURE), "--out", str(out), "--shape", "x"]) == 0
+    text = capsys.readouterr().out
+    assert f"skipping {FIXTURE}: already in the dataset as {out / 'X' / 'Trajectory0'}" in text
+    assert "nothing new" in text
+    renamed = tmp_path / "copied_elsewhere"
+    shutil.copytree(FIXTURE, renamed)
+    assert dataset_main(["from-bags", str(renamed), str(FIXTURE), "--out", str(out),
+                         "--shape", "x"]) == 0
+    assert [d.name for d in read_demos(out)] == ["Trajectory0"]
+    assert dataset_main(["from-bags", str(FIXTURE), "--out", str(out), "--shape", "x",
+                         "--again"]) == 0
+    first, second = read_demos(out)
+    np.testing.assert_array_equal(first.states, second.states)
+
+
+def test_a_flat_split_stays_put_as_trajectories_are_appended(tmp_path):
+    """Each trajectory's split is a function of its own index: appending 20 to 10 moves none,
+    and test_fraction of them are in Test at every size."""
+    def add(indices):
+        for k in indices:
+            write_demo(tmp_path, "X", None, k, np.full((2, 4, 3), k, np.float32),
+                       [[0.6, 0.0, 0.12, 0.0, 0.03]], np.zeros((4, 3), np.float32))
+
+    add(range(10))
+    before = {d.name: d.split for d in read_demos(tmp_path)}
+    add(range(10, 30))
+    after = {d.name: d.split for d in read_demos(tmp_path)}
+    assert {name: after[name] for name in before} == before
+    assert list(before.values()).count("Test") == 2 and list(after.values()).count("Test") == 6
+    assert after == {f"Trajectory{k}": split_of("X", f"Trajectory{k}", 0.2, 0)
+                     for k in range(30)}
+    other_seed = {d.name: d.split for d in read_demos(tmp_path, seed=1)}
+    assert other_seed != after
+
+
 def test_cli_validate_info_render_split_and_from_official(tmp_path, capsys):
     src = tmp_path / "release"
     for k in range(5):
@@ -253,9 +293,9 @@ def test_cli_validate_info_render_split_and_from_official(tmp_path, capsys):
     assert "Cone: 5 trajectories (Train 4, Test 1), 10 grasps" in text
     assert "yaw     -90.000 ..   -45.000 deg" in text
     assert len(list((tmp_path / "png").glob("Cone_*_Trajectory*.png"))) == 5
-    assert dataset_main(["split", str(src), "--seed", "3"]) == 0       # in place
-    assert len(list(src.glob("Test/Trajectory*"))) == 1
-    assert len(list(src.glob("Train/Trajectory*"))) == 4
+    flat = {d.name: d.split for d in read_demos(src, seed=3)}
+    assert dataset_main(["split", str(src), "--seed", "3"]) == 0       # in place: the same
+    assert {d.name: d.split for d in read_demos(src)} == flat          # split, now on disk
     assert dataset_main(["split", str(src)]) == 1                       # already split
     assert dataset_main(["validate", str(src)]) == 0
     np.save(src / "Train" / next(src.glob("Train/*")).name / "state1.npy", np.zeros((3, 3)))

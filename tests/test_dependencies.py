@@ -32,7 +32,9 @@ IMPORT_TO_DEPENDENCY = {
     "torch": "python3-torch",
     "open3d": "python3-open3d-pip",         # no python3-open3d for noble
     "rosbags": "python3-rosbags-pip",
-    "fpsample": "python3-fpsample-pip",      # these four: rosdep/sculpt.yaml
+    "fpsample": "python3-fpsample-pip",      # these, to franky_sim: rosdep/sculpt.yaml
+    "mcap": "python3-mcap-pip",
+    "mcap_ros2": "python3-mcap-ros2-support-pip",
     "safetensors": "python3-safetensors-pip",
     "taichi": "python3-taichi-pip",
     "franky": "python3-franky-control-pip",

@@ -1,14 +1,15 @@
-"""Faults during a sculpt episode, each in real processes: a camera unplugged, cancel and
-e-stop mid-squeeze, and the recording process killed with SIGKILL. (The policy server and the
-driver killed, as bringup supervises them: test_supervision.py.) (A camera fused around when min_cameras allows is
+"""Faults during a sculpt episode, in real processes: a camera unplugged, cancel and e-stop
+mid-squeeze, in one cell; the recording process killed with SIGKILL. (The policy server and
+the driver killed, as bringup supervises them: test_supervision.py. A camera fused around when min_cameras allows is
 cloud_fusion's: tests/test_cloud_fusion_node.py; the capture rules: test_node_libraries.py.)"""
 import time
 
 import pytest
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from rosbags.rosbag2 import Reader
 from action_msgs.msg import GoalStatus
+from mcap_ros2.reader import read_ros2_messages
+from rosbags.rosbag2 import Reader
 from std_srvs.srv import Trigger
 
 from helpers.cell_graph import hardware_state, launch_graph, launch_node, sculpt, start_sculpt
@@ -45,7 +46,10 @@ def set_parameter(ros_client, node: str, name: str, value: str):
     assert ros_client.call(client, req).results[0].successful
 
 
-def test_camera_unplugged_mid_episode_aborts_naming_it(launch, ros_client):
+def test_a_camera_unplugged_then_cancel_then_estop_mid_squeeze(launch, ros_client):
+    """In one cell: a camera unplugged mid-episode aborts it naming the camera; a Sculpt goal
+    canceled mid-squeeze opens and retreats; the next one e-stopped mid-squeeze opens and
+    lifts straight up, and goals are refused until reset."""
     # 5 s (10 periods at 2 Hz): a live camera delayed by the loaded cores is not refused (at
     # 3 s, with a training sharing the 2 cores, all four were refused before the first grasp).
     launch_graph(launch, SLOW_ARM, cloud_fusion=["-p", "missing_camera:=refuse",
@@ -58,12 +62,9 @@ def test_camera_unplugged_mid_episode_aborts_naming_it(launch, ros_client):
     assert res.status == GoalStatus.STATUS_ABORTED
     assert "capture failed" in res.result.message and "cam2" in res.result.message
     assert 1 <= res.result.grasps_executed < 6 and res.result.chamfer > 0
+    set_parameter(ros_client, "fake_hardware", "muted_cameras", "")
+    time.sleep(3.0)      # cam2 publishes again (2 Hz) before the next capture refuses it
 
-
-def test_cancel_then_estop_mid_squeeze_each_free_the_clay(launch, ros_client):
-    """In one cell: a Sculpt goal canceled mid-squeeze opens and retreats; the next one
-    e-stopped mid-squeeze opens and lifts straight up, and goals are refused until reset."""
-    launch_graph(launch, SLOW_ARM, sculpt_loop=LOOP)
     handle, _ = start_sculpt(ros_client, "x", 5)
     wait_squeezing(ros_client)
     ros_client.wait_future(handle.cancel_goal_async(), 10)
@@ -111,3 +112,5 @@ def test_recorder_killed_bag_readable_and_repaired(launch, ros_client, tmp_path)
     assert (record / f"{episode.name}.unfinished").is_dir()          # original kept
     with Reader(episode) as reader:                                  # any rosbag2 reader
         assert reader.message_count == scanned
+    decoded = read_ros2_messages(str(next(episode.glob("*.mcap"))))   # and mcap's
+    assert sum(1 for _ in decoded) == scanned

@@ -357,7 +357,8 @@ def test_bringup_respawns_keeps_the_rest_and_stops_in_reverse_order(tmp_path, mo
     codes = cell.stop()
     stops = [line.split()[1] for line in log.read_text().splitlines()
              if line.startswith("stop")]
-    assert stops == ["loop", "hardware"]          # one by one, the file's order reversed
+    # one by one, the file's order reversed (the crasher too when it was up at the time)
+    assert stops in (["loop", "hardware"], ["loop", "crasher", "hardware"])
     assert codes["loop"] == codes["hardware"] == 0
     starts = cell.processes["crasher"].starts
     time.sleep(0.5)

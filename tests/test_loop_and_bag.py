@@ -5,6 +5,7 @@ import sys
 
 import numpy as np
 import pytest
+from mcap_ros2.reader import read_ros2_messages
 from rosbags.rosbag2 import Reader
 
 from sculpt_msgs_py.point_cloud2 import cloud_to_arrays
@@ -110,7 +111,13 @@ def test_killed_recorder_leaves_a_readable_bag_that_repairs(tmp_path):
     assert len(list(scan_unfinished(path))) == 7
     assert repair_episode(path) == 7 and is_finished(path)
     assert (tmp_path / "episode.unfinished").is_dir()
-    with Reader(path) as reader:
+    with Reader(path) as reader:                   # rosbags, a rosbag2 reader
         assert reader.message_count == 7
-    assert [t for t, _, _ in read_episode(path)] == [FUSED_TOPIC, GRASP_TOPIC] * 3 + [FUSED_TOPIC]
+    repaired = list(read_episode(path))
+    assert [t for t, _, _ in repaired] == [FUSED_TOPIC, GRASP_TOPIC] * 3 + [FUSED_TOPIC]
+    # mcap-ros2-support decodes it from the schemas in the file alone
+    decoded = list(read_ros2_messages(str(next(path.glob("*.mcap")))))
+    assert [m.channel.topic for m in decoded] == [t for t, _, _ in repaired]
+    assert [m.ros_msg.width for m in decoded if m.channel.topic == GRASP_TOPIC] == \
+        [msg.width for t, _, msg in repaired if t == GRASP_TOPIC]
     assert repair_episode(path) == -1            # finished bags are left alone

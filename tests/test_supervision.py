@@ -1,6 +1,6 @@
 """The simulated cell as `bringup` runs it (sim_cell.launch.xml, real processes), killed as a
 cell's parts die: the policy server SIGKILLed after the first grasp, the driver SIGKILLed
-mid-squeeze, the whole cell stopped mid-squeeze. Each dead node ends the running episode as
+mid-squeeze, the whole cell stopped mid-squeeze (its episode's bag closed). Each dead node ends the running episode as
 aborted, naming it; it respawns and the next episode works; stopping is ordered and SIGKILLs
 nobody. (What bringup does with the launch file's attributes: test_launch.py.)"""
 import os
@@ -13,6 +13,7 @@ from action_msgs.msg import GoalStatus
 from helpers.cell_graph import hardware_state, sculpt, start_sculpt
 from helpers.ros_harness import SMOKE_CLAY
 from sculpt_bringup.bringup import Bringup
+from sculpt_robot.bag import is_finished
 
 pytestmark = [pytest.mark.ros, pytest.mark.fault]
 OPEN, OBSERVATION_Z = 0.08, 0.425
@@ -49,9 +50,11 @@ def test_the_cell_survives_a_dead_policy_server_and_driver_and_stops_in_order(
         ros_domain, ros_client, tmp_path):
     _, env = ros_domain
     log = open(tmp_path / "bringup.log", "w")
+    record = tmp_path / "episodes"
     cell = Bringup("sim_cell", {
         "fake_hardware": SMOKE_CLAY + ["-p", "time_scale:=0.5", "-p", "camera_rate:=2.0"],
-        "policy_server": COMPACT, "sculpt_loop": LOOP + ["-p", "min_grasps:=8", "-p", "seed:=7"],
+        "policy_server": COMPACT, "sculpt_loop": LOOP + [
+            "-p", "min_grasps:=8", "-p", "seed:=7", "-p", f"record_dir:={record}"],
     }, env=env, log_file=log, echo=False)
     cell.start()
     try:
@@ -89,8 +92,8 @@ def test_the_cell_survives_a_dead_policy_server_and_driver_and_stops_in_order(
         print(f"[supervision] gripper_driver killed mid-squeeze: episode aborted after "
               f"{aborted_s:.1f} s; next episode done {time.monotonic() - killed:.1f} s after")
 
-        # Stopped mid-squeeze: the loop ends the episode with the reason, the driver opens
-        # and retreats before it exits, nobody is SIGKILLed.
+        # Stopped mid-squeeze: the loop ends the episode with the reason and closes its bag,
+        # the driver opens and retreats before it exits, nobody is SIGKILLed.
         handle, _ = start_sculpt(ros_client, "x", 5)
         wait_squeezing(ros_client)
         result = handle.get_result_async()        # asked before the loop is gone
@@ -102,6 +105,9 @@ def test_the_cell_survives_a_dead_policy_server_and_driver_and_stops_in_order(
         assert res.result.message.startswith("sculpt_loop shutting down: "), res.result.message
         assert "fingers opened and retreated" in res.result.message
         assert codes == {name: 0 for name in cell.processes}, codes
+        episodes = sorted(record.iterdir())
+        assert len(episodes) == 5 and all(map(is_finished, episodes))  # the last one closed
+        #                                                                 by the loop's stop
         print(f"[supervision] stopped mid-squeeze in {stop_s:.1f} s: {res.result.message!r}; "
               f"exit codes {codes}")
     finally:

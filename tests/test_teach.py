@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from helpers.ros_harness import REPO
+from sculpt_core.conventions import yaw_difference
 from sculpt_msgs_py.grasp import grasp_to_vector
 from sculpt_msgs_py.point_cloud2 import arrays_to_cloud, cloud_to_arrays
 from sculpt_robot.bag import episode_states, is_finished
@@ -141,6 +142,49 @@ def test_threshold_is_the_trigger_and_mark_takes_wider_squeezes(tmp_path):
     assert len(s.grasps) == 2
 
 
+def lift(at, width, yaw=0.3):
+    """The hand rising from the clay at `at` to HOME with the fingers at `width`."""
+    x, y, z = at
+    return [((x, y, z + dz, yaw), width) for dz in (0.02, 0.08, 0.2)] + [(HOME[:3] + (yaw,),
+                                                                          width)]
+
+
+def descend(at, width, yaw=0.3):
+    x, y, z = at
+    return [((x, y, z + dz, yaw), width) for dz in (0.2, 0.08, 0.02)]
+
+
+A, B = (0.6, 0.0, 0.12), (0.63, 0.02, 0.12)
+
+
+@pytest.mark.parametrize("operator, samples, expected", [
+    # Lifts before opening: up with the fingers at 20 mm, then opens at the top, past the
+    # release margin and on to fully open: one grasp, at the squeeze.
+    ("lifts before opening",
+     [(HOME, 0.08)] + descend(A, 0.08) + [((*A, 0.3), 0.02)] + lift(A, 0.02)
+     + [((*HOME[:3], 0.3), w) for w in (0.026, 0.03, 0.045, 0.06, 0.08)], [A]),
+    # Opens only part-way (to 35 mm, below the 50 mm threshold) between squeezes, pausing
+    # there: two grasps, at A and B, none while the fingers open or wait.
+    ("opens part-way",
+     [(HOME, 0.08)] + descend(A, 0.08) + [((*A, 0.3), 0.02), ((*A, 0.3), 0.035)]
+     + lift(A, 0.035) + [((*HOME[:3], 0.3), 0.035)] * 5 + descend(B, 0.035)
+     + [((*B, 0.3), 0.022), ((*B, 0.3), 0.035)] + lift(B, 0.035), [A, B]),
+    # Squeezes twice at the same place on purpose (lifting clear in between): two grasps.
+    ("squeezes twice at one place",
+     [(HOME, 0.08)] + descend(A, 0.08) + [((*A, 0.3), 0.02), ((*A, 0.3), 0.04)]
+     + lift(A, 0.04) + descend(A, 0.04) + [((*A, 0.3), 0.018), ((*A, 0.3), 0.04)]
+     + lift(A, 0.04), [A, A]),
+])
+def test_one_grasp_per_squeeze_whatever_the_operator_does_between(tmp_path, operator,
+                                                                   samples, expected):
+    cell = Cell()
+    s = session(tmp_path, cell)
+    s.start("x", 0)
+    recorded = feed(s, cell, samples)
+    assert [tuple(np.round(g.grasp[:3], 6)) for g in recorded] == expected, operator
+    assert s.phase == "guiding"
+
+
 def test_end_with_a_named_goal_or_the_final_state(tmp_path):
     cell = Cell()
     s = session(tmp_path, cell)
@@ -194,10 +238,6 @@ def test_failed_first_capture_leaves_no_episode(tmp_path):
 
 
 # --- the teach node on the simulated cell ------------------------------------------------------
-
-def yaw_difference(a, b):
-    return abs(math.remainder(a - b, math.pi))
-
 
 # --- the franky path: the same session observing a (simulated) Franka --------------------------
 

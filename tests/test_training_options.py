@@ -11,6 +11,7 @@ import torch
 from sculpt_policy.checkpoint import load_checkpoint, save_checkpoint
 from sculpt_policy.checkpoint_predictor import densest_index, densest_mode
 from sculpt_policy.conditioning import normalise_previous
+from sculpt_core.conventions import hand_rotation, yaw_difference, yaw_from_hand_rotation
 from sculpt_core.demo_files import Demo, write_demo
 from sculpt_policy.normalizer import (OFFICIAL_HIGH, OFFICIAL_LOW, MinMaxNormalizer,
                                       check_within, official_normalizer)
@@ -151,9 +152,10 @@ def test_official_normalizer_has_the_authors_ranges_and_checks_the_data():
     norm = make_normalizer("official", demos, CENTRE, log=None)
     np.testing.assert_allclose(norm.low, OFFICIAL_LOW)
     np.testing.assert_allclose(norm.high, OFFICIAL_HIGH)
-    # The authors' dataset.py: x 0.56..0.70 -> [-1, 1], width 0.005..0.05.
+    # The authors' dataset.py: x 0.56..0.70 -> [-1, 1], width 0.005..0.05; closing yaw 0 is
+    # rz = -90 deg, the low end of their rz range.
     np.testing.assert_allclose(norm.normalize(np.array([0.56, 0.062, 0.165, 0.0, 0.05, 1.0])),
-                               [-1, 1, 1, 0, 1, 1], atol=1e-12)
+                               [-1, 1, 1, -1, 1, 1], atol=1e-12)
     assert not np.allclose(make_normalizer("fitted", demos, CENTRE).low, OFFICIAL_LOW)
     low_z = toy_demos(z=0.118)            # our cell's squeezes go lower than the authors'
     with pytest.raises(ValueError, match=r"action dimension 2 \(z\).*\[0\.118, 0\.118\].*"
@@ -167,17 +169,32 @@ def test_official_normalizer_has_the_authors_ranges_and_checks_the_data():
 
 # --- the first step's previous action --------------------------------------------------------
 
+@pytest.mark.parametrize("rz_deg", [-89.0, -1.0, 0.0, 1.0, 89.0])
+def test_official_normalizer_is_the_authors_linear_rz_and_round_trips_near_home(rz_deg):
+    """The authors normalise rz (the hand's rotation from home) linearly over [-90, 90] deg:
+    grasps either side of home are neighbours in the middle of [-1, 1], not at its two ends."""
+    norm = official_normalizer()
+    yaw = float(yaw_from_hand_rotation(math.radians(rz_deg)))      # our closing yaw
+    action = np.array([0.6, 0.0, 0.14, yaw, 0.02, -1.0])
+    normalized = norm.normalize(action)
+    assert normalized[3] == pytest.approx(rz_deg / 90.0, abs=1e-12)
+    back = norm.denormalize(normalized)
+    np.testing.assert_allclose(back[[0, 1, 2, 4, 5]], action[[0, 1, 2, 4, 5]], atol=1e-12)
+    assert yaw_difference(back[3], yaw) < 1e-12
+    assert math.degrees(float(hand_rotation(back[3]))) == pytest.approx(rz_deg, abs=1e-9)
+
+
 def expected_home(norm: MinMaxNormalizer) -> np.ndarray:
     """The authors' home pose (0.6, 0, 0.165, rz 0 -> closing yaw -90 deg, 0.05), normalised
-    by hand, stop flag -1."""
-    home = np.array([0.6, 0.0, 0.165, -math.pi / 2, 0.05])
+    by hand (yaw in the normaliser's half-turn), stop flag -1."""
+    home = norm.yaw_in_cut(np.array([0.6, 0.0, 0.165, -math.pi / 2, 0.05]))
     low, high = norm.low[:5], norm.high[:5]
     return np.append(2 * (home - low) / (high - low) - 1, -1.0)
 
 
 def test_first_training_sample_conditions_on_the_home_pose():
     demos, norm = toy_demos(), official_normalizer()
-    np.testing.assert_allclose(expected_home(norm), [-3 / 7, 0, 1, -1, 1, -1], atol=1e-12)
+    np.testing.assert_allclose(expected_home(norm), [-3 / 7, 0, 1, 0, 1, -1], atol=1e-12)
     items = DemoDataset(demos, norm, 4, 128, CENTRE, augment=True)
     assert len(items) == 360 * 9
     for item in (0, 5, 359):               # step 0 at rotations 0, 5, 359 degrees: unrotated

@@ -31,6 +31,12 @@ def wrap_yaw(yaw):
     return float(wrapped) if wrapped.ndim == 0 else wrapped
 
 
+def yaw_difference(a: float, b: float) -> float:
+    """How far apart two closing yaws are (rad, [0, pi/2]): the gripper's half-turn symmetry
+    makes a and a + pi one grasp."""
+    return abs(math.remainder(a - b, math.pi))
+
+
 def hand_rotation(yaw):
     """Closing-axis yaw -> the hand's rotation about base z from home (rad, [-pi/2, pi/2)).
 

@@ -17,7 +17,8 @@ Where the trajectory directories sit (``read_demos`` detects it):
 
     <root>/<Shape>/{Train,Test}/Trajectory<k>   split layout (what the writer produces)
     <root>/{Train,Test}/Trajectory<k>           one shape, named after <root>
-    <root>/<Shape>/Trajectory<k>                flat: our own split, ``test_fraction`` by ``seed``
+    <root>/<Shape>/Trajectory<k>                flat: our own split (``split_of``: each
+                                                trajectory by a hash of its own name)
     <root>/Trajectory<k>                        flat, one shape, named after <root>
 
 Our older files still read: a ``goal.npy`` (in the trajectory or the shape directory) and no
@@ -26,6 +27,7 @@ Shapes: X, Line, Cone (SHAPE_DIRS maps the goal names to these directory names).
 """
 from __future__ import annotations
 
+import hashlib
 import math
 import re
 from dataclasses import dataclass
@@ -141,12 +143,19 @@ def layout_of(refs: list[TrajectoryRef]) -> str:
     return "split" if refs and refs[0].split else "flat"
 
 
-def assign_split(n: int, test_fraction: float, seed: int) -> list[str]:
-    """Train/Test for n trajectories (in their sorted order): the Test ones drawn by seed,
-    round(n * test_fraction) of them, at least one when n > 1."""
-    n_test = 0 if n < 2 else min(n - 1, max(1, int(round(n * test_fraction))))
-    test = set(np.random.default_rng(seed).permutation(n)[:n_test].tolist())
-    return ["Test" if i in test else "Train" for i in range(n)]
+def split_of(shape: str, name: str, test_fraction: float, seed: int = 0) -> str:
+    """A flat dataset's split of one trajectory, a function of its own shape and index alone:
+    appending trajectories (new indices) never moves one between Train and Test.
+
+    Trajectory k is Test when floor((k + 1) f + u) > floor(k f + u), f = ``test_fraction``,
+    u in [0, 1) a hash of (seed, shape): any run of n consecutive indices holds floor(n f) or
+    ceil(n f) Test trajectories (10 at 0.2: exactly 2), spread over the indices, i.e. over
+    the order they were recorded in, which ones by ``seed``."""
+    digest = hashlib.sha256(f"{seed}/{shape}".encode()).digest()
+    u = int.from_bytes(digest[:8], "big") / 2 ** 64
+    k = trajectory_index(Path(name))
+    return "Test" if math.floor((k + 1) * test_fraction + u) > \
+        math.floor(k * test_fraction + u) else "Train"
 
 
 def _indexed(d: Path, stem: str) -> dict[int, Path]:
@@ -220,8 +229,8 @@ def read_demos(root, shapes=None, splits=None, seed: int = 0, test_fraction: flo
 
     shapes: directory names or goal names to keep (case-insensitive). splits: the splits to
     return (None: all); a requested split that has no trajectory for a shape is an error, as
-    is a dataset with no trajectory at all. A flat layout is split by ``seed``, a fraction
-    ``test_fraction`` of each shape's trajectories going to Test.
+    is a dataset with no trajectory at all. A flat layout is split trajectory by trajectory
+    (``split_of``: about ``test_fraction`` of them in Test, which ones by ``seed``).
     """
     root = Path(root)
     refs = find_trajectories(root)
@@ -239,7 +248,7 @@ def read_demos(root, shapes=None, splits=None, seed: int = 0, test_fraction: flo
     demos = []
     for shape_dir, shape_refs in by_shape.items():
         if shape_refs[0].split is None:
-            assigned = assign_split(len(shape_refs), test_fraction, seed)
+            assigned = [split_of(r.shape, r.path.name, test_fraction, seed) for r in shape_refs]
         else:
             assigned = [r.split for r in shape_refs]
         for split in splits or ():
@@ -247,8 +256,8 @@ def read_demos(root, shapes=None, splits=None, seed: int = 0, test_fraction: flo
                 raise DatasetError(
                     f"{shape_dir}: no {split} trajectories"
                     + (f" ({shape_dir / split} missing or empty)" if shape_refs[0].split
-                       else f" ({len(shape_refs)} trajectories, test_fraction "
-                            f"{test_fraction})"))
+                       else f" ({len(shape_refs)} trajectories, split by index at "
+                            f"test_fraction {test_fraction}, seed {seed})"))
         for r, split in zip(shape_refs, assigned):
             if splits is None or split in splits:
                 demos.append(read_trajectory(r, split))

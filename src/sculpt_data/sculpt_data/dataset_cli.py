@@ -5,9 +5,10 @@
     sculpt-dataset validate DATA                       read everything; exit 1 naming the
                                                         first bad file
     sculpt-dataset from-official SRC --out DST [--shape NAME]   the authors' release -> ours
-    sculpt-dataset from-bags BAG... --out DST --shape NAME [--split Train|Test]
+    sculpt-dataset from-bags BAG... --out DST --shape NAME [--split Train|Test] [--again]
                                                         recorded episodes (loop, teach node),
-                                                        or record directories of them
+                                                        or record directories of them; ones
+                                                        the dataset holds are skipped
     sculpt-dataset split DATA [--test-fraction 0.2] [--seed 0] [--out DST]
 
 Files are in the authors' layout either way (sculpt_core.demo_files); the reading and
@@ -17,6 +18,8 @@ and sculpt_policy must not depend on sculpt_robot).
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 import math
 import shutil
 import sys
@@ -27,7 +30,7 @@ from tqdm import tqdm
 
 from sculpt_core.demo_files import (SHAPE_DIRS, SPLITS, Demo, DatasetError,
                                       find_trajectories, layout_of, read_demos,
-                                      trajectory_index, write_demo, assign_split)
+                                      trajectory_index, write_demo, split_of)
 
 from sculpt_robot.bag import FUSED_TOPIC, GOAL_TOPIC, GRASP_TOPIC, read_episode
 
@@ -97,9 +100,41 @@ def next_index(dst: Path, shape: str) -> int:
     return max(used, default=-1) + 1
 
 
-def from_bags(bags, dst: Path, shape: str, split: str | None = None, log=print) -> list[Path]:
+# Written by from-bags into each trajectory it adds: where it came from, and a fingerprint of
+# its content, by which a later from-bags knows the episode is already in the dataset.
+PROVENANCE_FILE = "episode.json"
+
+
+def fingerprint(demo: Demo) -> str:
+    """sha256 of a converted episode's goal, states and grasps (what the dataset stores)."""
+    h = hashlib.sha256()
+    for array in (demo.goal.astype(np.float32), demo.states.astype(np.float32),
+                  np.asarray(demo.actions, np.float64)):
+        h.update(str(array.shape).encode())
+        h.update(np.ascontiguousarray(array).tobytes())
+    return h.hexdigest()
+
+
+def held_episodes(dst: Path) -> dict[str, Path]:
+    """Fingerprint -> trajectory directory, for every trajectory of dst that from-bags wrote
+    (any shape, any split: `split` moves the file with its directory)."""
+    if not dst.is_dir():
+        return {}
+    held = {}
+    for ref in find_trajectories(dst):
+        record = ref.path / PROVENANCE_FILE
+        if record.is_file():
+            held[json.loads(record.read_text())["fingerprint"]] = ref.path
+    return held
+
+
+def from_bags(bags, dst: Path, shape: str, split: str | None = None, log=print,
+              again: bool = False) -> list[Path]:
     """Append each episode as a trajectory of dst/<shape>/ (flat layout unless split given:
-    the reader then splits by seed, or `split` makes it permanent)."""
+    the reader then splits each trajectory by its index, or `split` makes it permanent).
+    An episode the dataset already holds (same content, whatever its bag is called now) is
+    skipped, saying where it is, unless ``again``; the trajectories written (none when every
+    episode was held)."""
     shape = SHAPE_DIRS.get(shape.lower(), shape)
     existing = [r for r in find_trajectories(dst) if r.shape == shape] if dst.is_dir() else []
     if existing and (existing[0].split is None) != (split is None):
@@ -107,17 +142,30 @@ def from_bags(bags, dst: Path, shape: str, split: str | None = None, log=print) 
                            + ("pass --split Train|Test" if split is None else "omit --split"))
     # Every episode converted before anything is written: a bad one (a crashed teach session
     # has no goal, a truncated bag) is named and skipped, never leaves a half-written batch.
-    demos = []
+    held = held_episodes(dst)
+    demos, duplicates = [], 0
     for bag in tqdm(expand_episodes(bags), desc="episodes", unit="episode"):
         try:
-            demos.append(episode_demo(bag, shape, split or "Train", log))
+            demo = episode_demo(bag, shape, split or "Train", log)
         except Exception as exc:         # rosbags, mcap and our own errors alike
             log(f"skipping {bag}: {type(exc).__name__}: {exc}")
-    if not demos:
+            continue
+        key = fingerprint(demo)
+        if key in held and not again:
+            log(f"skipping {bag}: already in the dataset as {held[key]} (--again adds it "
+                "once more)")
+            duplicates += 1
+            continue
+        held[key] = bag
+        demos.append((demo, key))
+    if not demos and not duplicates:
         raise DatasetError("no episode could be converted")
     k, written = next_index(dst, shape), []
-    for demo in demos:
-        written.append(write_demo(dst, shape, split, k, demo.states, demo.actions, demo.goal))
+    for demo, key in demos:
+        path = write_demo(dst, shape, split, k, demo.states, demo.actions, demo.goal)
+        (path / PROVENANCE_FILE).write_text(json.dumps(
+            {"episode": demo.name, "fingerprint": key}, indent=1) + "\n")
+        written.append(path)
         k += 1
     return written
 
@@ -147,31 +195,27 @@ def write_split(demos: list[Demo], dst: Path, rename: str | None = None) -> list
 
 
 def resplit(demos: list[Demo], test_fraction: float, seed: int) -> list[Demo]:
-    """Draw Train/Test again per shape, whatever split the demos had."""
-    for shape in sorted({d.shape for d in demos}):
-        of_shape = [d for d in demos if d.shape == shape]
-        of_shape.sort(key=lambda d: (SPLITS.index(d.split), trajectory_index(Path(d.name))))
-        for d, split in zip(of_shape, assign_split(len(of_shape), test_fraction, seed)):
-            d.split = split
+    """Train/Test again for every demo, whatever split it had: the flat layout's rule
+    (``split_of``, by each trajectory's shape and name)."""
+    for d in demos:
+        d.split = split_of(d.shape, d.name, test_fraction, seed)
     return demos
 
 
 def split_in_place(data: Path, test_fraction: float, seed: int) -> dict[str, int]:
-    """Move a flat dataset's Trajectory directories into Train/ and Test/ (by seed)."""
+    """Move a flat dataset's Trajectory directories into Train/ and Test/: the split that
+    reading it flat gives (``split_of``), now fixed on disk."""
     refs = find_trajectories(data)
     if not refs:
         raise DatasetError(f"no Trajectory<k> directories under {data}")
     if layout_of(refs) == "split":
         raise DatasetError(f"{data} is already split; re-split into a new dataset with --out")
     counts = {s: 0 for s in SPLITS}
-    by_shape: dict[Path, list] = {}
     for r in refs:
-        by_shape.setdefault(r.shape_dir, []).append(r)
-    for shape_dir, shape_refs in by_shape.items():
-        for r, split in zip(shape_refs, assign_split(len(shape_refs), test_fraction, seed)):
-            (shape_dir / split).mkdir(exist_ok=True)
-            shutil.move(str(r.path), str(shape_dir / split / r.path.name))
-            counts[split] += 1
+        split = split_of(r.shape, r.path.name, test_fraction, seed)
+        (r.shape_dir / split).mkdir(exist_ok=True)
+        shutil.move(str(r.path), str(r.shape_dir / split / r.path.name))
+        counts[split] += 1
     return counts
 
 
@@ -258,7 +302,10 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, required=True, help="dataset to append to")
     p.add_argument("--shape", required=True, help="x, line, cone (-> X, Line, Cone) or any")
     p.add_argument("--split", choices=SPLITS,
-                   help="write into this split (default: flat, split by seed when read)")
+                   help="write into this split (default: flat, each trajectory split by its "
+                        "index when read)")
+    p.add_argument("--again", action="store_true",
+                   help="add episodes the dataset already holds once more")
     p = sub.add_parser("split", help="Train/Test split of a flat dataset (in place or --out)")
     p.add_argument("data", type=Path)
     p.add_argument("--out", type=Path, help="write a new split dataset here instead")
@@ -279,7 +326,7 @@ def _run(args) -> int:
     if args.command in ("info", "validate"):
         demos = read_demos(args.data, seed=args.seed, test_fraction=args.test_fraction)
         layout = layout_of(find_trajectories(args.data))
-        print(f"{args.data}: {layout} layout" + (f" (split by seed {args.seed}, test fraction "
+        print(f"{args.data}: {layout} layout" + (f" (split by index, seed {args.seed}, test fraction "
                                                  f"{args.test_fraction})" if layout == "flat"
                                                  else ""))
         print(summary(demos))
@@ -294,9 +341,12 @@ def _run(args) -> int:
         print(f"wrote {len(written)} trajectories to {args.out}")
         print(summary(read_demos(args.out)))
     elif args.command == "from-bags":
-        written = from_bags(args.bags, args.out, args.shape, args.split)
-        print(f"wrote {len(written)} trajectories: {written[0].parent}/"
-              f"{{{', '.join(p.name for p in written)}}}")
+        written = from_bags(args.bags, args.out, args.shape, args.split, again=args.again)
+        if written:
+            print(f"wrote {len(written)} trajectories: {written[0].parent}/"
+                  f"{{{', '.join(p.name for p in written)}}}")
+        else:
+            print(f"nothing new: {args.out} holds every episode given")
     elif args.command == "split":
         if args.out:
             write_split(resplit(read_demos(args.data), args.test_fraction, args.seed), args.out)

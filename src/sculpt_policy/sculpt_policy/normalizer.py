@@ -116,15 +116,19 @@ class MinMaxNormalizer:
 
 # The authors' fixed action ranges (SculptDiff's dataset.py, ``_normalize_action``, the
 # uncentred variant their hardware experiments use: a_mins5d / a_maxs5d), in our convention:
-# x, y, z in metres (robot base frame), rz in [-90, 90] deg becomes the closing-axis yaw
-# rz + 90 deg wrapped, i.e. the whole half-turn [-pi/2, pi/2], width in metres, stop flag.
+# x, y, z in metres (robot base frame), width in metres, stop flag. They normalise rz, the hand's
+# rotation from home, linearly over [-90, 90] deg: home (rz = 0) in the middle of [-1, 1], the
+# ends at the wrist's +-90 deg. Our closing yaw is rz + 90 deg, so the same ranges are the yaw's
+# half-turn [0, pi) with its cut at 0 (rz = -90 deg): a yaw normalises to exactly rz / 90 deg.
+# (The convention's own cut at -pi/2 would put home at both ends.)
 ACTION_NAMES = ("x", "y", "z", "yaw", "width", "stop flag")
-OFFICIAL_LOW = (0.56, -0.062, 0.125, -math.pi / 2, 0.005, -1.0)
-OFFICIAL_HIGH = (0.70, 0.062, 0.165, math.pi / 2, 0.05, 1.0)
+OFFICIAL_YAW_CUT = 0.0
+OFFICIAL_LOW = (0.56, -0.062, 0.125, 0.0, 0.005, -1.0)
+OFFICIAL_HIGH = (0.70, 0.062, 0.165, math.pi, 0.05, 1.0)
 
 
 def official_normalizer() -> MinMaxNormalizer:
-    return MinMaxNormalizer(OFFICIAL_LOW, OFFICIAL_HIGH)
+    return MinMaxNormalizer(OFFICIAL_LOW, OFFICIAL_HIGH, yaw_cut=OFFICIAL_YAW_CUT)
 
 
 def check_within(normalizer: MinMaxNormalizer, actions, what: str = "the data",

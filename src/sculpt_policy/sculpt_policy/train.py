@@ -305,7 +305,7 @@ def make_normalizer(kind: str, demos, centre_xy, also_check=(), log=print,
     draws (2 % margin), yaw cut in the widest empty arc of those yaws (``yaw_cut: widest_gap``,
     normalizer.py) or at the convention's -pi/2 (``convention``, checkpoints before the cut),
     x, y, z ranges at least ``min_position_span`` (m; ``train.min_position_span``, normalizer.py).
-    ``official``: the authors' fixed ranges (their cut, -pi/2); every recorded grasp of
+    ``official``: the authors' fixed ranges (rz linear, home in the middle); every recorded grasp of
     ``demos`` and ``also_check`` (the validation demos) must lie in them (ValueError
     naming the dimension and the data's range). Rotated copies may leave them (the authors'
     own augmentation does too); how many do is logged, the sampler clips those to the range."""

@@ -1,19 +1,21 @@
-"""Episodes as rosbag2 directories (metadata.yaml + .mcap), written and read with `rosbags`.
+"""Episodes as rosbag2 directories (metadata.yaml + .mcap): the MCAP file written and salvaged
+with ``mcap`` (the format's maintained library), finished bags read with ``rosbags``.
 
 Messages are serialised with rclpy's own CDR serialisation, so what is in the bag is exactly
-what crossed DDS; rosbags supplies the rosbag2 container and the message definitions.
+what crossed DDS; rosbags' type store supplies the message definitions (the schemas) and
+their type hashes.
 Topics of an episode:
   /<cam>/<cam>/depth/color/points   sensor_msgs/PointCloud2  camera clouds (one set per state)
   /sculpt/clay_cloud                 sensor_msgs/PointCloud2  fused cloud of each state
   /sculpt/goal_cloud                 sensor_msgs/PointCloud2  the goal
   /sculpt/executed_grasp             sculpt_msgs/Grasp        each grasp, after it is executed
 
-Crash safety: rosbag2 writes metadata.yaml and the MCAP summary only on close, and rosbags
-buffers messages in a 1 MB chunk. EpisodeWriter closes a chunk after every message and flushes
-it to the OS, so a recorder killed with SIGKILL leaves an MCAP file of complete chunks that
-only lacks its summary and footer (a torn last record at worst). ``read_episode`` reads such
-an unfinished bag by scanning its records; ``repair_episode`` (``sculpt-bag-repair``) turns it
-into a finished bag that any rosbag2 reader opens, keeping the original beside it.
+Crash safety: metadata.yaml and the MCAP summary are written only on close. EpisodeWriter puts
+every record in its own chunk and flushes it to the OS, so a recorder killed with SIGKILL
+leaves an MCAP file of complete records that only lacks its summary and footer (a torn last
+record at worst). ``read_episode`` reads such an unfinished bag with mcap's streaming reader;
+``repair_episode`` (``sculpt-bag-repair``) turns it into a finished bag that any rosbag2 reader
+opens, keeping the original beside it.
 """
 from __future__ import annotations
 
@@ -22,8 +24,13 @@ import importlib
 import struct
 from pathlib import Path
 
+import yaml
+from mcap.exceptions import EndOfFile, McapError
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer as McapWriter
 from rclpy.serialization import deserialize_message, serialize_message
-from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 GRASP_TOPIC = "/sculpt/executed_grasp"
@@ -55,34 +62,72 @@ def message_class(msgtype: str):
 
 
 class EpisodeWriter:
-    """Appends messages to a new rosbag2 directory; close() (or the with-block) finalises it."""
+    """Appends messages to a new rosbag2 directory: one MCAP file, written with the ``mcap``
+    library, and rosbag2's metadata.yaml on close() (or at the end of the with-block)."""
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
+        self.path.mkdir(parents=True)
         self.store = _typestore()
-        # No file compression: rosbag2 compresses a file only when it is closed, so a killed
-        # recorder would leave nothing readable.
-        self.writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
-        self.writer.open()
-        self.connections = {}
+        self.file_name = f"{self.path.name}_0.mcap"
+        self.file = open(self.path / self.file_name, "wb")
+        # A chunk per record, uncompressed, flushed to the OS after each message: a recorder
+        # killed with SIGKILL loses at most the message it was writing (rosbag2 compresses a
+        # file only when it is closed; a killed one would leave nothing readable).
+        self.writer = McapWriter(self.file, chunk_size=0, compression=CompressionType.NONE)
+        self.writer.start(profile="ros2", library="sculpt_robot.bag")
+        self.channels: dict[str, int] = {}
+        self.schemas: dict[str, int] = {}
+        self.topics: dict[str, dict] = {}       # topic -> type and count, for metadata.yaml
+        self.first_ns = self.last_ns = None
 
     def write(self, topic: str, msg, stamp_ns: int) -> None:
         self.write_raw(topic, msgtype_name(msg), serialize_message(msg), stamp_ns)
 
     def write_raw(self, topic: str, msgtype: str, data: bytes, stamp_ns: int) -> None:
-        if topic not in self.connections:
-            self.connections[topic] = self.writer.add_connection(topic, msgtype,
-                                                                 typestore=self.store)
-        self.writer.write(self.connections[topic], int(stamp_ns), data)
-        # rosbags' MCAP storage internals (pinned version): end the chunk and hand it to the
-        # OS now, so that it survives the process being killed.
-        storage = self.writer.storage
-        if storage.chunk.bio.tell():
-            storage.close_chunk()
-        storage.bio.flush()
+        if topic not in self.channels:
+            if msgtype not in self.schemas:
+                text, _ = self.store.generate_msgdef(msgtype, ros_version=2)
+                self.schemas[msgtype] = self.writer.register_schema(msgtype, "ros2msg",
+                                                                    text.encode())
+            self.channels[topic] = self.writer.register_channel(topic, "cdr",
+                                                                self.schemas[msgtype])
+            self.topics[topic] = {"type": msgtype, "count": 0}
+        stamp_ns = int(stamp_ns)
+        self.writer.add_message(self.channels[topic], stamp_ns, data, stamp_ns)
+        self.file.flush()
+        self.topics[topic]["count"] += 1
+        self.first_ns = stamp_ns if self.first_ns is None else min(self.first_ns, stamp_ns)
+        self.last_ns = stamp_ns if self.last_ns is None else max(self.last_ns, stamp_ns)
 
     def close(self) -> None:
-        self.writer.close()
+        if self.file.closed:
+            return
+        self.writer.finish()
+        self.file.close()
+        self._write_metadata()
+
+    def _write_metadata(self) -> None:
+        """rosbag2's metadata.yaml (format version 9, as rosbag2 writes it on Jazzy)."""
+        count = sum(t["count"] for t in self.topics.values())
+        start = self.first_ns or 0
+        duration = {"nanoseconds": (self.last_ns or 0) - start}
+        info = {
+            "version": 9, "storage_identifier": "mcap", "duration": duration,
+            "starting_time": {"nanoseconds_since_epoch": start}, "message_count": count,
+            "topics_with_message_count": [{
+                "topic_metadata": {"name": topic, "type": t["type"],
+                                   "serialization_format": "cdr", "offered_qos_profiles": [],
+                                   "type_description_hash": self.store.hash_rihs01(t["type"])},
+                "message_count": t["count"]} for topic, t in self.topics.items()],
+            "compression_format": "", "compression_mode": "",
+            "relative_file_paths": [self.file_name],
+            "files": [{"path": self.file_name,
+                       "starting_time": {"nanoseconds_since_epoch": start},
+                       "duration": duration, "message_count": count}],
+            "custom_data": {}, "ros_distro": "jazzy"}
+        (self.path / "metadata.yaml").write_text(
+            yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False))
 
     def __enter__(self):
         return self
@@ -113,55 +158,32 @@ def read_episode(path: str | Path, topics=None):
             yield conn.topic, stamp, deserialize_message(bytes(raw), classes[conn.id])
 
 
-MCAP_MAGIC = b"\x89MCAP0\r\n"
-OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x03, 0x04, 0x05, 0x06
-
-
-def _records(buf: memoryview):
-    """(opcode, content) of each complete record in buf; stops at a torn one."""
-    pos = 0
-    while pos + 9 <= len(buf):
-        op = buf[pos]
-        (length,) = struct.unpack_from("<Q", buf, pos + 1)
-        if pos + 9 + length > len(buf):
-            return
-        yield op, buf[pos + 9:pos + 9 + length]
-        pos += 9 + length
-
-
-def _string(buf: memoryview, pos: int) -> tuple[str, int]:
-    (n,) = struct.unpack_from("<I", buf, pos)
-    return bytes(buf[pos + 4:pos + 4 + n]).decode(), pos + 4 + n
-
-
 def scan_unfinished(path: str | Path):
     """Yields (topic, msgtype, stamp_ns, raw CDR bytes) of every complete message of an
-    unfinished episode's MCAP file, in file order (= recording order)."""
+    unfinished episode's MCAP file (no summary or footer, maybe a torn last record), in file
+    order (= recording order), read with mcap's streaming reader."""
     files = sorted(Path(path).glob("*.mcap"))
     if not files:
         raise FileNotFoundError(f"{path}: no .mcap file (not an episode directory)")
-    data = memoryview(files[0].read_bytes())
-    if bytes(data[:8]) != MCAP_MAGIC:
-        raise ValueError(f"{files[0]}: not an MCAP file")
-    schemas: dict[int, str] = {}
-    channels: dict[int, tuple[str, str]] = {}
-    for op, rec in _records(data[8:]):
-        if op != OP_CHUNK:
-            continue
-        compression, pos = _string(rec, 28)       # start, end, size (u64 each), crc (u32)
-        if compression:
-            raise ValueError(f"{files[0]}: compressed chunks ({compression}) are not supported")
-        for sub_op, sub in _records(rec[pos + 8:]):
-            if sub_op == OP_SCHEMA:
-                (sid,) = struct.unpack_from("<H", sub, 0)
-                schemas[sid] = _string(sub, 2)[0]
-            elif sub_op == OP_CHANNEL:
-                cid, sid = struct.unpack_from("<HH", sub, 0)
-                channels[cid] = (_string(sub, 4)[0], schemas[sid])
-            elif sub_op == OP_MESSAGE:
-                cid, _, stamp = struct.unpack_from("<HIQ", sub, 0)
-                topic, msgtype = channels[cid]
-                yield topic, msgtype, stamp, bytes(sub[22:])
+    schemas, channels = {}, {}
+    with open(files[0], "rb") as f:
+        records = StreamReader(f, emit_chunks=False).records
+        while True:
+            try:
+                record = next(records)
+            except StopIteration:
+                return
+            except (EndOfFile, struct.error):          # the torn last record
+                return
+            except McapError as exc:
+                raise ValueError(f"{files[0]}: {exc}") from None
+            if isinstance(record, Schema):
+                schemas[record.id] = record.name
+            elif isinstance(record, Channel):
+                channels[record.id] = (record.topic, schemas[record.schema_id])
+            elif isinstance(record, Message):
+                topic, msgtype = channels[record.channel_id]
+                yield topic, msgtype, record.log_time, bytes(record.data)
 
 
 def repair_episode(path: str | Path) -> int:

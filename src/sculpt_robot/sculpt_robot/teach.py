@@ -15,7 +15,9 @@ Per grasp: the grasp is the measured hand pose at the *tightest* squeeze since t
 grasp (fingertip midpoint, closing yaw by sculpt_core.conventions, final width). It is
 taken when the fingers, having closed below ``close_threshold``, open again by
 ``release_margin`` (the threshold trigger), or when the operator marks it (squeezes that stay
-wider than the threshold). The cloud after it is captured once the fingers are open and the
+wider than the threshold). A squeeze is a closing by ``release_margin`` or more from the widest
+the fingers were since the last grasp (TightestSqueeze), so one squeeze is one grasp whatever
+the operator does between squeezes (lifting before opening, opening part-way, pausing). The cloud after it is captured once the fingers are open and the
 hand is clear of the clay (z >= ``clear_z``), from camera clouds stamped after the release,
 so neither the fingers nor the old clay are in it.
 """
@@ -72,26 +74,37 @@ class RecordedGrasp:
 
 
 class TightestSqueeze:
-    """The narrowest arm sample since reset(), and whether a threshold squeeze has ended."""
+    """The narrowest arm sample of the squeeze in progress, and whether a threshold squeeze has
+    ended.
+
+    A squeeze is a closing: the fingers narrow by at least ``release_margin`` from the widest
+    they were since the last grasp (or since reset). Fingers that only open after a grasp
+    (lifted still below ``close_threshold``, then opened at the top; opened part-way and
+    paused) never make a second grasp, whatever the threshold; a squeeze at the same place
+    again, after an opening, is one."""
 
     def __init__(self, settings: TeachSettings):
         self.settings = settings
         self.reset()
 
     def reset(self) -> None:
-        self.tightest: ArmSample | None = None
-        self.widest_before = -math.inf      # opening before the tightest (a squeeze closes)
+        self.tightest: ArmSample | None = None   # narrowest since the fingers were widest
+        self.widest = -math.inf                  # widest opening since the last grasp
         self.below_threshold = False
 
     def update(self, sample: ArmSample) -> bool:
         """Feed one sample; True when a threshold squeeze has just been released."""
-        if self.tightest is None or sample.width < self.tightest.width:
-            if self.tightest is not None:
-                self.widest_before = max(self.widest_before, self.tightest.width)
+        if not self.closed() and sample.width > self.widest:
+            self.widest, self.tightest = sample.width, sample     # opening: a squeeze is after
+        elif sample.width < self.tightest.width:
             self.tightest = sample          # first sample at a new minimum: where it closed
-        if sample.width < self.settings.close_threshold:
+        if sample.width < self.settings.close_threshold and self.closed():
             self.below_threshold = True
         return self.below_threshold and self.released(sample)
+
+    def closed(self) -> bool:
+        return self.tightest is not None and \
+            self.widest - self.tightest.width >= self.settings.release_margin
 
     def released(self, sample: ArmSample) -> bool:
         return self.tightest is not None and \
@@ -99,9 +112,7 @@ class TightestSqueeze:
 
     def squeezed(self) -> bool:
         """Something was squeezed: the fingers closed by at least release_margin."""
-        return self.below_threshold or (
-            self.tightest is not None and
-            self.widest_before >= self.tightest.width + self.settings.release_margin)
+        return self.below_threshold or self.closed()
 
     def grasp(self) -> np.ndarray:
         x, y, z, yaw = (float(v) for v in self.tightest.pose)
