@@ -88,17 +88,3 @@ def pytest_runtest_makereport(item, call):
     rep = outcome.get_result()
     setattr(item, "rep_" + rep.when, rep)
 
-
-# The longest modules (a minute or more each on 2 cores: the colcon build, franky-sim, the
-# full-size MPM expert, the supervised cell, the overfit, the data loop, the ROS evaluation,
-# the fault drills) first: the two workers then end together instead of one finishing a long
-# test while the other idles.
-LONG_FIRST = ("test_colcon_layout", "test_franky_driver", "test_franky_backend", "test_mpm",
-              "test_supervision", "test_faults", "test_policy", "test_data_loop",
-              "test_evaluation")
-
-
-def pytest_collection_modifyitems(config, items):
-    rank = {name: i for i, name in enumerate(LONG_FIRST)}
-    items.sort(key=lambda item: rank.get(item.module.__name__.rsplit(".", 1)[-1],
-                                         len(LONG_FIRST)))
