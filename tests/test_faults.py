@@ -12,7 +12,8 @@ from mcap_ros2.reader import read_ros2_messages
 from rosbags.rosbag2 import Reader
 from std_srvs.srv import Trigger
 
-from helpers.cell_graph import hardware_state, launch_graph, launch_node, sculpt, start_sculpt
+from helpers.cell_graph import (hardware_state, launch_graph, launch_node, sculpt, start_sculpt,
+                                wait_cameras_live)
 from sculpt_robot.bag import episode_states, is_finished, read_episode
 
 pytestmark = [pytest.mark.ros, pytest.mark.fault]
@@ -55,6 +56,7 @@ def test_a_camera_unplugged_then_cancel_then_estop_mid_squeeze(launch, ros_clien
     launch_graph(launch, SLOW_ARM, cloud_fusion=["-p", "missing_camera:=refuse",
                                                  "-p", "camera_timeout:=5.0"],
                  sculpt_loop=LOOP)
+    wait_cameras_live(ros_client)
     handle, feedback = start_sculpt(ros_client, "x", 6)
     ros_client.wait_for(lambda: feedback, 120, "first grasp")
     set_parameter(ros_client, "fake_hardware", "muted_cameras", "cam2")
@@ -95,6 +97,7 @@ def test_recorder_killed_bag_readable_and_repaired(launch, ros_client, tmp_path)
     record = tmp_path / "episodes"
     procs = launch_graph(launch, ["-p", "camera_rate:=2.0"],
                          sculpt_loop=LOOP + ["-p", f"record_dir:={record}"])
+    wait_cameras_live(ros_client)
     handle, feedback = start_sculpt(ros_client, "x", 8)
     # Feedback for grasp 3 means the state after grasp 2 was observed and recorded; at grasp 2's
     # feedback that capture could still be under way (seen once under CI load).

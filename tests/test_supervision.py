@@ -10,7 +10,7 @@ import time
 import pytest
 from action_msgs.msg import GoalStatus
 
-from helpers.cell_graph import hardware_state, sculpt, start_sculpt
+from helpers.cell_graph import hardware_state, sculpt, start_sculpt, wait_cameras_live
 from helpers.ros_harness import SMOKE_CLAY
 from sculpt_bringup.bringup import Bringup
 from sculpt_robot.bag import is_finished
@@ -58,6 +58,7 @@ def test_the_cell_survives_a_dead_policy_server_and_driver_and_stops_in_order(
     }, env=env, log_file=log, echo=False)
     cell.start()
     try:
+        wait_cameras_live(ros_client)
         # The policy server dies after the first grasp: nothing it planned runs after.
         handle, feedback = start_sculpt(ros_client, "x", 8)
         ros_client.wait_for(lambda: feedback, 180, "first grasp")

@@ -82,3 +82,18 @@ def cell_variant(directory, **sections):
     path.write_text(yaml.safe_dump(raw, sort_keys=False))
     load_cell(path)                     # still a valid cell
     return path
+
+
+def wait_cameras_live(ros_client, timeout=120.0) -> None:
+    """Until cloud_fusion reports all four cameras OK on /diagnostics (fake_hardware renders
+    its first clouds seconds after it starts: a goal sent earlier finds no camera)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from sculpt_core.diagnostics import OK
+    from sculpt_msgs_py.diagnostics_ros import from_diagnostic_array
+    levels = {}
+    ros_client.node.create_subscription(
+        DiagnosticArray, "/diagnostics",
+        lambda m: levels.update({s.name: s.level for s in from_diagnostic_array(m)}), 10)
+    ros_client.wait_for(lambda: all(levels.get(f"cloud_fusion: cam{i}") == OK
+                                    for i in range(1, 5)), timeout, "four cameras live")
+

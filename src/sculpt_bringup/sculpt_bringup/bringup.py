@@ -193,10 +193,6 @@ class Bringup:
             return "no node left running"
         return None
 
-    def dead(self) -> list[str]:
-        """The nodes not running now (exited, or waiting for their respawn)."""
-        return [n for n, p in self.processes.items() if p.exited()]
-
     def stop(self) -> dict:
         """Ordered shutdown (see the class); each node's last exit code."""
         self._stopping.set()

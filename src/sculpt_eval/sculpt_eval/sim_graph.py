@@ -51,8 +51,9 @@ class SimGraph:
         self.sculpt_client = GoalClient(self.node, Sculpt, "/sculpt/sculpt")
         deadline = time.monotonic() + timeout
         while not wait_until_ready(self.sculpt_client, 1.0):
-            if self.bringup.dead() or time.monotonic() > deadline:
-                raise RuntimeError(f"the cell did not come up (dead: {self.bringup.dead()}); "
+            exited = sorted({name for name, _ in self.bringup.exits})   # respawned or not
+            if exited or time.monotonic() > deadline:
+                raise RuntimeError(f"the cell did not come up (exited: {exited}); "
                                    f"see {log_path}")
 
     def sculpt(self, goal_name: str, max_grasps: int, policy: str, on_feedback,
