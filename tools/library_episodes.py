@@ -1,7 +1,11 @@
 """Library episodes to compare a change against: each case's seed, grasps, CD after every grasp
 and final metrics, as JSON; with --compare, the cases that differ from an earlier run.
 
-    .venv/bin/python tools/library_episodes.py out/episodes_after.json [--compare before.json]
+    OMP_NUM_THREADS=1 .venv/bin/python tools/library_episodes.py out/episodes_after.json \
+        [--compare before.json]
+
+One torch thread in both runs: two threads reduce in another order (grasps differ by ~1e-7 m,
+enough for the MPM clay to end elsewhere after a few grasps).
 
 The cases: the multi-goal diffusion policy, ACT and the heuristic on every goal on the voxel
 clay (seconds each), and one episode of each on the MPM clay; camera observation, cap 15, the
