@@ -1,6 +1,7 @@
 """The simulated cell as `bringup` runs it (sim_cell.launch.xml, real processes), killed as a
 cell's parts die: the policy server SIGKILLed after the first grasp, the driver SIGKILLed
-mid-squeeze, the whole cell stopped mid-squeeze (its episode's bag closed). Each dead node ends the running episode as
+mid-squeeze, the whole cell stopped mid-squeeze (its episode's bag closed); and the policy
+server and the driver killed on franky_sim_cell (the franky driver on a simulated FR3). Each dead node ends the running episode as
 aborted, naming it; it respawns and the next episode works; stopping is ordered and SIGKILLs
 nobody. (What bringup does with the launch file's attributes: test_launch.py.)"""
 import os
@@ -111,6 +112,64 @@ def test_the_cell_survives_a_dead_policy_server_and_driver_and_stops_in_order(
         #                                                                 by the loop's stop
         print(f"[supervision] stopped mid-squeeze in {stop_s:.1f} s: {res.result.message!r}; "
               f"exit codes {codes}")
+    finally:
+        cell.stop()
+        log.close()
+
+
+@pytest.mark.xdist_group("franky")          # franky-sim serves on fixed ports of 127.0.0.1
+def test_the_franky_sim_cell_survives_a_dead_policy_server_and_driver(ros_domain, ros_client,
+                                                                       tmp_path):
+    """The same drills on franky_sim_cell: the real driver code path on a simulated FR3
+    (franky_sim, whose exit would stop the cell), fake_hardware following its squeezes."""
+    pytest.importorskip("franky_sim", reason="needs franky-sim")
+    from helpers.franky_sim import SLOWDOWN
+    _, env = ros_domain
+    log = open(tmp_path / "bringup.log", "w")
+    cell = Bringup("franky_sim_cell", {
+        "fake_hardware": SMOKE_CLAY + ["-p", "camera_rate:=2.0"], "policy_server": COMPACT,
+        # a move of the simulated arm at half speed reports once, at its start: 15 s of silence
+        # is a dead driver, not a slow one
+        "sculpt_loop": LOOP + ["-p", "execute_stall_timeout:=15.0", "-p", "min_grasps:=8",
+                               "-p", "seed:=7"],
+    }, arguments={"slowdown": str(SLOWDOWN)}, env=env, log_file=log, echo=False)
+    cell.start()
+    try:
+        wait_cameras_live(ros_client)
+        handle, feedback = start_sculpt(ros_client, "x", 8)
+        ros_client.wait_for(lambda: feedback, 300, "first grasp")
+        killed = kill(cell, "policy_server")
+        executed_at_kill = len(feedback)
+        res = result_of(ros_client, handle, 300)
+        aborted_s = time.monotonic() - killed
+        assert res.status == GoalStatus.STATUS_ABORTED
+        assert "policy_server" in res.result.message, res.result.message
+        assert res.result.grasps_executed <= executed_at_kill + 1
+        result, _ = sculpt(ros_client, "x", 1, timeout=300)
+        assert result.success, result.message
+        print(f"\n[supervision, franky-sim] policy_server killed: aborted after {aborted_s:.1f} s"
+              f" ({res.result.message!r}); next episode done {time.monotonic() - killed:.1f} s "
+              "after the kill")
+
+        # The driver dies during a grasp (the second of the episode, under way 2 s).
+        handle, feedback = start_sculpt(ros_client, "x", 5)
+        ros_client.wait_for(lambda: feedback, 300, "first grasp")
+        time.sleep(2.0)
+        killed = kill(cell, "gripper_driver")
+        res = result_of(ros_client, handle, 120)
+        aborted_s = time.monotonic() - killed
+        assert res.status == GoalStatus.STATUS_ABORTED
+        assert "gripper_driver" in res.result.message, res.result.message
+        result, _ = sculpt(ros_client, "x", 1, timeout=300)
+        assert result.success and result.grasps_executed == 1, result.message
+        assert cell.processes["gripper_driver"].starts == 2
+        print(f"[supervision, franky-sim] gripper_driver killed mid-grasp: aborted after "
+              f"{aborted_s:.1f} s ({res.result.message!r}); next episode done "
+              f"{time.monotonic() - killed:.1f} s after the kill")
+        t0 = time.monotonic()
+        codes = cell.stop()
+        assert codes == {name: 0 for name in cell.processes}, codes
+        print(f"[supervision, franky-sim] stopped in {time.monotonic() - t0:.1f} s: {codes}")
     finally:
         cell.stop()
         log.close()
