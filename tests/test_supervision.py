@@ -1,9 +1,10 @@
 """The simulated cell as `bringup` runs it (sim_cell.launch.xml, real processes), killed as a
 cell's parts die: the policy server SIGKILLed after the first grasp, the driver SIGKILLed
-mid-squeeze, the whole cell stopped mid-squeeze (its episode's bag closed); and the policy
-server and the driver killed on franky_sim_cell (the franky driver on a simulated FR3). Each dead node ends the running episode as
-aborted, naming it; it respawns and the next episode works; stopping is ordered and SIGKILLs
-nobody. (What bringup does with the launch file's attributes: test_launch.py.)"""
+mid-squeeze, the whole cell stopped mid-squeeze (its episode's bag closed); and the driver
+killed on franky_sim_cell (the franky driver on a simulated FR3). Each
+dead node ends the running episode as aborted, naming it; it respawns and the next episode
+works; stopping is ordered and SIGKILLs nobody. (What bringup does with the launch file's
+attributes: test_launch.py.)"""
 import os
 import signal
 import time
@@ -118,10 +119,11 @@ def test_the_cell_survives_a_dead_policy_server_and_driver_and_stops_in_order(
 
 
 @pytest.mark.xdist_group("franky")          # franky-sim serves on fixed ports of 127.0.0.1
-def test_the_franky_sim_cell_survives_a_dead_policy_server_and_driver(ros_domain, ros_client,
-                                                                       tmp_path):
-    """The same drills on franky_sim_cell: the real driver code path on a simulated FR3
-    (franky_sim, whose exit would stop the cell), fake_hardware following its squeezes."""
+def test_the_franky_sim_cell_survives_a_dead_driver(ros_domain, ros_client, tmp_path):
+    """The driver's drill on franky_sim_cell: the real driver code path on a simulated FR3
+    (franky_sim, whose exit would stop the cell), fake_hardware following its squeezes; the
+    respawned driver reconnects to the robot and the next episode works. (A dead policy server
+    is the loop's and the policy's affair, the same on every cell: the test above.)"""
     pytest.importorskip("franky_sim", reason="needs franky-sim")
     from helpers.franky_sim import SLOWDOWN
     _, env = ros_domain
@@ -136,21 +138,6 @@ def test_the_franky_sim_cell_survives_a_dead_policy_server_and_driver(ros_domain
     cell.start()
     try:
         wait_cameras_live(ros_client)
-        handle, feedback = start_sculpt(ros_client, "x", 8)
-        ros_client.wait_for(lambda: feedback, 300, "first grasp")
-        killed = kill(cell, "policy_server")
-        executed_at_kill = len(feedback)
-        res = result_of(ros_client, handle, 300)
-        aborted_s = time.monotonic() - killed
-        assert res.status == GoalStatus.STATUS_ABORTED
-        assert "policy_server" in res.result.message, res.result.message
-        assert res.result.grasps_executed <= executed_at_kill + 1
-        result, _ = sculpt(ros_client, "x", 1, timeout=300)
-        assert result.success, result.message
-        print(f"\n[supervision, franky-sim] policy_server killed: aborted after {aborted_s:.1f} s"
-              f" ({res.result.message!r}); next episode done {time.monotonic() - killed:.1f} s "
-              "after the kill")
-
         # The driver dies during a grasp (the second of the episode, under way 2 s).
         handle, feedback = start_sculpt(ros_client, "x", 5)
         ros_client.wait_for(lambda: feedback, 300, "first grasp")
