@@ -112,8 +112,9 @@ def test_capture_with_fewer_than_min_cameras_fails_with_the_reason(launch, ros_c
         f"cloud_fusion: cam{i}"].level == OK for i in (1, 2, 4)), 60, "three cameras live")
     client = ros_client.service(CaptureCloud, "/sculpt/capture")
     # Short of min_cameras the capture waits to its deadline, then names the cameras it had:
-    # 5 s, so that each live camera has sent a frame by then even on loaded cores.
-    resp = capture(ros_client, client, now_ns(ros_client), 5.0)
+    # 10 s, so that each live camera has sent a frame by then even on loaded cores (at 5 s a
+    # live one was missed, twice in the two-worker suite).
+    resp = capture(ros_client, client, now_ns(ros_client), 10.0)
     assert not resp.success, resp.message
     assert "only 3 of 4 cameras" in resp.message and "missing: cam3" in resp.message
     assert "fewer than min_cameras=4" in resp.message
