@@ -81,6 +81,27 @@ def test_the_expert_reaches_each_goal_and_x_matches_the_stored_reference(cell):
         assert end < 0.009 and end < 0.6 * start, (shape, start, end)
 
 
+def test_clay_past_the_stage_edge_is_unsupported(cell):
+    """The floor is the stage's footprint: a block half over the edge sinks there, further than
+    a block resting on the stage settles."""
+    clay = make_clay("mpm", cell, **COARSE)
+    edge = cell.stage.centre[0] + cell.stage.half_size[0]
+    away = [*cell.stage.centre, cell.stage.top_z + 0.3, 0.0, 0.08]     # no contact: it rests
+
+    def sink(centre):
+        clay.reset(0, size=[0.06, 0.05, 0.03], centre=centre)
+        before = clay.positions()
+        for _ in range(2):
+            clay.grasp(away)
+        return before, before[:, 2] - clay.positions()[:, 2]
+
+    _, resting = sink([edge - 0.03, 0.0])
+    before, hanging = sink([edge, 0.0])
+    over = before[:, 0] > edge + 0.01
+    assert over.sum() > 100
+    assert hanging[over].mean() > resting.mean() + 0.002, (hanging[over].mean(), resting.mean())
+
+
 def test_truth_observation_is_the_surface_the_cameras_see(cell):
     sim = SimulatedCell(cell, backend="mpm", seed=3)
     size = np.asarray(cell.clay.size)

@@ -3,8 +3,12 @@
 Elasto-plastic clay: fixed-corotated elasticity with von Mises plasticity (return mapping on
 the Hencky strain, as PlasticineLab), MLS-MPM transfers with quadratic B-splines. The fingers
 are kinematic boxes (grid nodes inside lose the velocity into the finger, with Coulomb
-friction on the rest), the stage is a sticky floor. Simulation units: the domain (0.16 m) is 1;
-gravity and speeds are scaled. Volume = sum over particles of p_vol * det(F).
+friction on the rest). The stage is the cell's stage: a sticky floor over its footprint only
+(``cell.yaml`` stage), so clay pushed past its edge is unsupported and sags or falls as the
+model says, onto a catch floor ``BELOW`` under the stage top (the table; fusion crops it away).
+The grid reaches ``LATERAL`` beyond the stage edge, so no wall shapes clay on or near the
+stage. Simulation units: ``UNIT`` (0.16 m) is 1; gravity and speeds are scaled. Volume = sum
+over particles of p_vol * det(F).
 
 The schedule (``profile="fast"``, the default) simulates contact only: the finger contact acts
 along the closing axis, so a descending, opening or retreating finger exerts nothing on clay at
@@ -38,7 +42,7 @@ def _ti():
 
 @dataclass(frozen=True)
 class MpmConfig:
-    n_grid: int = 32               # grid nodes along the 0.16 m domain (dx 5 mm)
+    n_grid: int = 32               # grid nodes per simulation unit (0.16 m: dx 5 mm)
     spacing: float = 0.0031        # m between particles in the fresh block
     dt: float = 4e-4               # substep, simulation seconds (CFL-bound by youngs)
     youngs: float = 2e3
@@ -81,8 +85,11 @@ def mpm_config(profile: str = "fast", **overrides) -> MpmConfig:
 
 
 class MpmClay:
-    DOMAIN = 0.16          # m, edge of the simulated cube (stage centre at x = y = 0.5)
-    FLOOR = 3              # grid layers below the stage top
+    UNIT = 0.16            # m per simulation unit (scales gravity, speeds and stiffness)
+    LATERAL = 0.04         # m of grid beyond each stage edge, in x and y
+    BELOW = 0.03           # m of grid under the stage top (clay falling past the edge)
+    ABOVE = 0.13           # m of grid above the stage top
+    WALL = 2               # grid layers at each domain face that stop outward motion
 
     def __init__(self, cell: CellConfig, seed: int = 0, profile: str = "fast", **options):
         ti = _ti()
@@ -90,15 +97,24 @@ class MpmClay:
         self.cfg = cfg = mpm_config(profile, **options)
         self.profile = profile
         self.dx = 1.0 / cfg.n_grid
-        self.origin = np.array([cell.stage.centre[0] - self.DOMAIN / 2,
-                                cell.stage.centre[1] - self.DOMAIN / 2,
-                                cell.stage.top_z - self.FLOOR * self.dx * self.DOMAIN])
+        dx_m = self.dx * self.UNIT
+        half = np.asarray(cell.stage.half_size, float) + self.LATERAL
+        below = self.WALL + int(np.ceil(self.BELOW / dx_m))       # layers under the stage top
+        self.shape = (*(int(np.ceil(2 * h / dx_m)) for h in half),
+                      below + int(np.ceil(self.ABOVE / dx_m)))
+        self.origin = np.array([cell.stage.centre[0] - self.shape[0] * dx_m / 2,
+                                cell.stage.centre[1] - self.shape[1] * dx_m / 2,
+                                cell.stage.top_z - below * dx_m])
+        # the stage top's footprint in simulation units: the only floor that holds clay
+        lo = (np.asarray(cell.stage.centre) - cell.stage.half_size - self.origin[:2]) / self.UNIT
+        hi = (np.asarray(cell.stage.centre) + cell.stage.half_size - self.origin[:2]) / self.UNIT
+        self.stage_box = (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]), below)
         biggest = np.asarray(cell.clay.size) + cfg.block_margin
         self.capacity = int(np.prod(np.ceil(biggest / cfg.spacing) + 1))
         self.mu = cfg.youngs / (2 * (1 + cfg.poisson))
         self.la = cfg.youngs * cfg.poisson / ((1 + cfg.poisson) * (1 - 2 * cfg.poisson))
         # (no `from __future__ import annotations` here: taichi reads the kernel annotations)
-        cap, ng = self.capacity, (cfg.n_grid,) * 3
+        cap, ng = self.capacity, self.shape
         self.x = ti.Vector.field(3, ti.f32, cap)
         self.v = ti.Vector.field(3, ti.f32, cap)
         self.C = ti.Matrix.field(3, 3, ti.f32, cap)
@@ -112,10 +128,12 @@ class MpmClay:
     # --- kernels -------------------------------------------------------------------------
     def _build_kernels(self):
         ti, cfg = self.ti, self.cfg
-        n_grid, dx, inv_dx, dt = cfg.n_grid, self.dx, float(cfg.n_grid), cfg.dt
+        dx, inv_dx, dt = self.dx, float(cfg.n_grid), cfg.dt
         mu, la, yield_stress = self.mu, self.la, cfg.yield_stress
-        gravity = -9.8 / self.DOMAIN
-        floor, friction, serial = self.FLOOR, cfg.friction, cfg.serial_scatter
+        gravity = -9.8 / self.UNIT
+        friction, serial, wall = cfg.friction, cfg.serial_scatter, self.WALL
+        x_lo, x_hi, y_lo, y_hi, floor = self.stage_box
+        n_x, n_y, n_z = self.shape
         x, v, C, F, A = self.x, self.v, self.C, self.F, self.A
         grid_v, grid_m = self.grid_v, self.grid_m
 
@@ -182,13 +200,19 @@ class MpmClay:
                             t_norm = tangent.norm() + 1e-10
                             scale = ti.max(0.0, 1.0 + friction * vn / t_norm)
                             grid_v[I] = v_f + tangent * scale
-                    if I[2] < floor and grid_v[I][2] < 0:         # sticky stage
+                    on_stage = pos[0] >= x_lo and pos[0] <= x_hi and \
+                        pos[1] >= y_lo and pos[1] <= y_hi
+                    if on_stage and I[2] < floor and grid_v[I][2] < 0:   # sticky stage
                         grid_v[I] = ti.Vector.zero(ti.f32, 3)
-                    for d in ti.static(range(2)):                  # domain walls
-                        if (I[d] < 2 and grid_v[I][d] < 0) or \
-                                (I[d] > n_grid - 3 and grid_v[I][d] > 0):
-                            grid_v[I][d] = 0
-                    if I[2] > n_grid - 3 and grid_v[I][2] > 0:
+                    if I[0] < wall and grid_v[I][0] < 0 or \
+                            I[0] >= n_x - wall and grid_v[I][0] > 0:      # domain walls
+                        grid_v[I][0] = 0
+                    if I[1] < wall and grid_v[I][1] < 0 or \
+                            I[1] >= n_y - wall and grid_v[I][1] > 0:
+                        grid_v[I][1] = 0
+                    if I[2] < wall and grid_v[I][2] < 0:           # catch floor (the table)
+                        grid_v[I] = ti.Vector.zero(ti.f32, 3)
+                    if I[2] >= n_z - wall and grid_v[I][2] > 0:
                         grid_v[I][2] = 0
             for p in range(n):
                 base = (x[p] * inv_dx - 0.5).cast(int)
@@ -227,9 +251,9 @@ class MpmClay:
 
     # --- interface -----------------------------------------------------------------------
     def reset(self, seed: int | None = None, size=None, jitter: float = 0.0,
-              yaw: float = 0.0) -> None:
-        """A fresh block centred on the stage; ``jitter`` (m) varies its size at random and
-        ``yaw`` (rad) turns it about z."""
+              yaw: float = 0.0, centre=None) -> None:
+        """A fresh block on the stage top, centred on the stage (or at ``centre``, xy);
+        ``jitter`` (m) varies its size at random and ``yaw`` (rad) turns it about z."""
         rng = np.random.default_rng(self.seed if seed is None else seed)
         size = np.asarray(size if size is not None else self.cell.clay.size, dtype=float)
         if jitter > 0:
@@ -247,9 +271,9 @@ class MpmClay:
         c, s = np.cos(yaw), np.sin(yaw)
         world = np.column_stack([c * local[:, 0] - s * local[:, 1],
                                  s * local[:, 0] + c * local[:, 1], local[:, 2]])
-        world[:, :2] += self.cell.stage.centre
+        world[:, :2] += self.cell.stage.centre if centre is None else centre
         world[:, 2] += self.cell.stage.top_z
-        self.n, self.p_vol = n, float(np.prod(size) / n / self.DOMAIN ** 3)
+        self.n, self.p_vol = n, float(np.prod(size) / n / self.UNIT ** 3)
         self.block_size = size
         pad = self.capacity - n
 
@@ -265,23 +289,23 @@ class MpmClay:
 
     @property
     def volume(self) -> float:
-        return float(self._volume(self.n, self.p_vol)) * self.DOMAIN ** 3
+        return float(self._volume(self.n, self.p_vol)) * self.UNIT ** 3
 
     def _to_sim(self, xyz):
-        return (np.asarray(xyz, float) - self.origin) / self.DOMAIN
+        return (np.asarray(xyz, float) - self.origin) / self.UNIT
 
     def positions(self) -> np.ndarray:
         """(n, 3) particle positions in the base frame (m)."""
-        return self.x.to_numpy()[:self.n].astype(np.float64) * self.DOMAIN + self.origin
+        return self.x.to_numpy()[:self.n].astype(np.float64) * self.UNIT + self.origin
 
     def grasp(self, grasp) -> dict:
         cfg, g = self.cfg, self.cell.gripper
         x, y, z, yaw, width = np.asarray(grasp, float)
         fx, fy, fz = self._to_sim([x, y, z])
         c, s = float(np.cos(yaw)), float(np.sin(yaw))
-        thick, pad = g.finger_thickness / self.DOMAIN, g.pad_width / 2 / self.DOMAIN
-        pad_h = g.pad_height / self.DOMAIN
-        gap_open, gap_closed = g.max_opening / 2 / self.DOMAIN, width / 2 / self.DOMAIN
+        thick, pad = g.finger_thickness / self.UNIT, g.pad_width / 2 / self.UNIT
+        pad_h = g.pad_height / self.UNIT
+        gap_open, gap_closed = g.max_opening / 2 / self.UNIT, width / 2 / self.UNIT
         speed, dt = cfg.finger_speed, cfg.dt
         self._surface_cache = None
         steps = {"approach": 0, "close": 0, "hold": 0, "release": 0, "settle": 0}

@@ -53,6 +53,7 @@ class ParticleSurface:
 def particle_surface(positions: np.ndarray, spacing: float, stage_top: float,
                      h: float = CELL, fill: float = FILL, offset: float = OFFSET
                      ) -> ParticleSurface:
+    positions = positions[positions[:, 2] >= stage_top]    # fusion crops under the top away
     r_fill, r_true = fill * spacing, offset * spacing
     margin = r_fill + 3 * h
     lo = positions.min(axis=0) - margin
