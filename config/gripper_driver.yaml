@@ -16,4 +16,6 @@ gripper_driver:
     command_timeout: 60.0        # s per hardware command
     estop_release: true          # after an e-stop: open the fingers and lift straight up off the clay
     diagnostics_period: 1.0      # s between /diagnostics messages (backend, e-stop, gripper)
+    tf_period: 0.2               # s, between state reads for the fingertip frame on /tf (and /joint_states on franky)
+    arm_id: fr3                  # franka_description arm_id: /joint_states names <arm_id>_joint1..7, <arm_id>_finger_joint1/2
     shutdown_wait: 30.0          # s: at SIGINT/SIGTERM mid-grasp, the longest wait for its safe abort (open, retreat)

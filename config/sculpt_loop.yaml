@@ -17,4 +17,5 @@ sculpt_loop:
     compute_emd: true
     min_goal_points: 64          # a goal cloud in the request must have this many finite points
     max_goal_points: 200000      # and declare at most this many
+    goals_dir: ""                # goal clouds by name ("" = config/goals)
     diagnostics_period: 1.0      # s between /diagnostics messages (episode state, servers reachable)

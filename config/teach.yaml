@@ -14,4 +14,6 @@ teach:
     release_margin: 0.005        # m: opening this much past the tightest ends the squeeze
     clear_z: -1.0                # m: the cloud after waits until the hand is this high (< 0: the cell's safe height)
     capture_timeout: 10.0        # s for each /sculpt/capture
+    connect_timeout: 30.0        # s, franky backend: keep trying this long to reach a robot that is not up yet
+    command_timeout: 5.0         # s, sim backend: per state request
     diagnostics_period: 1.0

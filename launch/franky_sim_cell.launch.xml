@@ -15,6 +15,10 @@
        later: the driver's safe abort (open, lift out) needs its seconds -->
   <arg name="sigterm_timeout" default="20" description="s a node has after SIGINT at shutdown before SIGTERM"/>
   <arg name="sigkill_timeout" default="5" description="s after SIGTERM before SIGKILL"/>
+  <arg name="live_view" default="false"
+       description="also serve the live web view (live_view, config/live_view.yaml: http://this-machine:8080)"/>
+  <arg name="rviz" default="false"
+       description="also start RViz2 with config/views/sculpt_cell.rviz (a full ROS install with rviz2)"/>
   <set_env name="SCULPT_CONFIG_DIR" value="$(var config)"/>
   <set_env name="FASTRTPS_DEFAULT_PROFILES_FILE" value="$(var config)/fastdds_large_data.xml"/>
   <set_env name="OMP_NUM_THREADS" value="1"/>
@@ -23,6 +27,7 @@
   <!-- the simulated robot is the cell: its exit stops everything. The other nodes respawn: a
        dead one aborts the running episode and the next starts once it is back. -->
   <node pkg="sculpt_sim" exec="franky_sim" name="franky_sim" output="screen" on_exit="shutdown">
+    <param from="$(var config)/franky_sim.yaml"/>
     <param name="hostname" value="127.0.0.1"/>
     <param name="slowdown" value="$(var slowdown)"/>
   </node>
@@ -30,6 +35,11 @@
         respawn="true" respawn_delay="1.0">
     <param from="$(var config)/fake_hardware.yaml"/>
     <param name="mode" value="follow"/>
+  </node>
+  <node pkg="sculpt_perception" exec="cell_frames" name="cell_frames" output="screen"
+        respawn="true" respawn_delay="1.0">
+    <param from="$(var config)/cell_frames.yaml"/>
+    <param name="arm_id" value="fr3"/>
   </node>
   <node pkg="sculpt_robot" exec="gripper_driver" name="gripper_driver" output="screen"
         respawn="true" respawn_delay="1.0">
@@ -53,4 +63,11 @@
         respawn="true" respawn_delay="1.0">
     <param from="$(var config)/sculpt_loop.yaml"/>
   </node>
+  <node pkg="sculpt_bringup" exec="live_view" name="live_view" output="screen"
+        respawn="true" respawn_delay="1.0" if="$(var live_view)">
+    <param from="$(var config)/live_view.yaml"/>
+  </node>
+  <!-- last in the file: stopped first -->
+  <node pkg="rviz2" exec="rviz2" name="rviz2" output="screen" if="$(var rviz)"
+        args="-d $(var config)/views/sculpt_cell.rviz"/>
 </launch>

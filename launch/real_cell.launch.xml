@@ -24,6 +24,10 @@
   <arg name="rate_warn_hz" default="20.0"
        description="/diagnostics WARN when a camera's cloud rate drops below this (2/3 of its fps)"/>
   <arg name="rate_error_hz" default="5.0" description="... and ERROR below this"/>
+  <arg name="live_view" default="false"
+       description="also serve the live web view (live_view, config/live_view.yaml: http://this-machine:8080)"/>
+  <arg name="rviz" default="false"
+       description="also start RViz2 with config/views/sculpt_cell.rviz (a full ROS install with rviz2)"/>
   <set_env name="SCULPT_CONFIG_DIR" value="$(var config)"/>
   <!-- 5 MB clouds over shared memory; realsense-ros publishes through the same profile -->
   <set_env name="FASTRTPS_DEFAULT_PROFILES_FILE" value="$(var config)/fastdds_large_data.xml"/>
@@ -93,6 +97,13 @@
     <!-- libfranka's default: a real-time kernel -->
     <param name="realtime_config" value="enforce"/>
   </node>
+  <!-- base -> camN_link for realsense-ros' trees (and base -> fr3_link0 for the arm's
+       description); it follows a rewritten extrinsics file without a restart -->
+  <node pkg="sculpt_perception" exec="cell_frames" name="cell_frames" output="screen"
+        respawn="true" respawn_delay="1.0">
+    <param from="$(var config)/cell_frames.yaml"/>
+    <param name="arm_id" value="fr3"/>
+  </node>
   <node pkg="sculpt_perception" exec="cloud_fusion" name="cloud_fusion" output="screen"
         respawn="true" respawn_delay="1.0">
     <param from="$(var config)/cloud_fusion.yaml"/>
@@ -109,4 +120,11 @@
         respawn="true" respawn_delay="1.0">
     <param from="$(var config)/sculpt_loop.yaml"/>
   </node>
+  <node pkg="sculpt_bringup" exec="live_view" name="live_view" output="screen"
+        respawn="true" respawn_delay="1.0" if="$(var live_view)">
+    <param from="$(var config)/live_view.yaml"/>
+  </node>
+  <!-- last in the file: stopped first -->
+  <node pkg="rviz2" exec="rviz2" name="rviz2" output="screen" if="$(var rviz)"
+        args="-d $(var config)/views/sculpt_cell.rviz"/>
 </launch>

@@ -52,3 +52,17 @@ python3-mcap-ros2-support-pip:
   ubuntu:
     pip:
       packages: [mcap-ros2-support]
+python3-viser-pip:
+  debian:
+    pip:
+      packages: [viser]
+  ubuntu:
+    pip:
+      packages: [viser]
+python3-selenium-pip:
+  debian:
+    pip:
+      packages: [selenium]
+  ubuntu:
+    pip:
+      packages: [selenium]

@@ -39,10 +39,12 @@ IMPORT_TO_DEPENDENCY = {
     "taichi": "python3-taichi-pip",
     "franky": "python3-franky-control-pip",
     "franky_sim": "python3-franky-sim-pip",
+    "viser": "python3-viser-pip",
+    "selenium": "python3-selenium-pip",
     **{name: name for name in (
         "rclpy", "ament_index_python", "builtin_interfaces", "rcl_interfaces", "sensor_msgs",
-        "std_srvs", "geometry_msgs", "diagnostic_msgs", "visualization_msgs",
-        "unique_identifier_msgs", "action_msgs")},
+        "std_srvs", "geometry_msgs", "diagnostic_msgs", "visualization_msgs", "tf2_msgs",
+        "std_msgs", "unique_identifier_msgs", "action_msgs")},
     **{name: name for name in PROJECT_PACKAGES},
 }
 # Keys of ros/rosdistro rosdep/python.yaml (read there, master of 2026-08: ubuntu noble and
@@ -52,7 +54,9 @@ ROSDISTRO_KEYS = {"python3-numpy", "python3-scipy", "python3-yaml", "python3-mat
                   "python3-open3d-pip", "python3-rosbags-pip", "python3-pytest"}
 ROS_PACKAGES = {"rclpy", "ament_index_python", "builtin_interfaces", "rcl_interfaces",
                 "sensor_msgs", "std_srvs", "geometry_msgs", "diagnostic_msgs",
-                "visualization_msgs", "unique_identifier_msgs", "realsense2_camera", "ros2launch",
+                "visualization_msgs", "tf2_msgs", "std_msgs", "unique_identifier_msgs",
+                "realsense2_camera", "rviz2",
+                "ros2launch",
                 # sculpt_msgs' build and runtime
                 "ament_cmake", "rosidl_default_generators", "rosidl_default_runtime",
                 "action_msgs"}

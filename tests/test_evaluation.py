@@ -199,3 +199,30 @@ def test_evaluation_through_the_ros_graph_with_per_shape_specs(tiny_setup, tmp_p
     assert results["x"]["heuristic"][0]["n_grasps"] == 2      # the heuristic never stops early
     assert results["x"]["heuristic"][0]["inference_time"] > 0
     assert "| tiny (S) |" in (out / "tables.md").read_text()
+
+
+def test_operator_answers_and_void_episodes_in_the_table():
+    """The real-cell protocol's operator words, and a void episode: counted with its reason,
+    left out of every figure."""
+    from sculpt_eval.aggregate import summarise
+    from sculpt_eval.cell_protocol import Answer, OperatorGate, parse_answer
+    from sculpt_eval.tables import markdown_tables
+    assert parse_answer("") == Answer("ready") and parse_answer(" ready\n") == Answer("ready")
+    assert parse_answer("keep") == Answer("keep")
+    assert parse_answer("void clay fell off") == Answer("void", "clay fell off")
+    assert parse_answer("void") is None and parse_answer("maybe") is None
+    asked, said = [], []
+    gate = OperatorGate(asked.append, terminal=False, log=said.append)
+    for text in ("maybe", "void knocked", "keep"):
+        gate.put(text)
+    assert gate.ask("keep or void?", ("keep", "void"), 5) == Answer("void", "knocked")
+    assert gate.ask("reset the clay", ("ready",), 5) == Answer("ready")   # 'keep' = a button
+    assert asked == ["keep or void?", "reset the clay"] and "not understood" in said[0]
+    with pytest.raises(TimeoutError, match="no operator answer"):
+        gate.ask("reset again", ("ready",), 0.2)
+    run = {"chamfer": 0.006, "emd": 0.005, "hausdorff": 0.02, "n_grasps": 8,
+           "inference_time": 0.1}
+    rows = summarise([{**run, "void": None}, {**run, "chamfer": 0.05, "void": "knocked off"}])
+    assert rows["runs"] == 1 and rows["void"] == 1 and rows["chamfer"][0] == 0.006
+    table = markdown_tables({"x": {"diffusion (M)": rows}}, {})
+    assert "| diffusion (M) | 0.0060 ± 0.0000" in table and "1 (0; 1 void: knocked off)" in table

@@ -115,5 +115,7 @@ def test_recorder_killed_bag_readable_and_repaired(launch, ros_client, tmp_path)
     assert (record / f"{episode.name}.unfinished").is_dir()          # original kept
     with Reader(episode) as reader:                                  # any rosbag2 reader
         assert reader.message_count == scanned
+        # beside the clouds: the cameras' TF chains, the fingertip frame, the diagnostics
+        assert {"/tf_static", "/tf", "/diagnostics"} <= set(reader.topics), reader.topics
     decoded = read_ros2_messages(str(next(episode.glob("*.mcap"))))   # and mcap's
     assert sum(1 for _ in decoded) == scanned

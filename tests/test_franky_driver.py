@@ -179,9 +179,18 @@ def test_the_driver_squeezes_stops_cancels_and_fails_on_a_simulated_franka(launc
     test_franky_backend.py), an e-stop mid-descent refuses goals until reset, a cancel
     mid-squeeze retreats straight up, a robot error fails the goal with franky's message until
     reset."""
+    from sensor_msgs.msg import JointState
+    joint_states = []
+    ros_client.node.create_subscription(JointState, "/joint_states", joint_states.append, 10)
     with FrankySim(realtime=SLOWDOWN) as sim:
         driver, client = start_driver(launch, sim, ros_client,
                                       cell_config=cell_variant(tmp_path, workspace=FAST))
+        # the measured arm for robot_state_publisher: franka_description's FR3 names
+        ros_client.wait_for(lambda: joint_states, 30, "/joint_states")
+        last = joint_states[-1]
+        assert list(last.name) == [f"fr3_joint{i}" for i in range(1, 8)] + \
+            ["fr3_finger_joint1", "fr3_finger_joint2"]
+        assert all(math.isfinite(q) for q in last.position) and last.position[7] > 0
         estop = ros_client.service(Trigger, "/sculpt/estop")
         reset = ros_client.service(Trigger, "/sculpt/reset_estop")
         rows, peak = squeezes(ros_client, client, sim, YAWS_DEG)

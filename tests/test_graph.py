@@ -14,7 +14,20 @@ pytestmark = pytest.mark.ros
 FIXTURE = REPO / "tests" / "fixtures" / "replay_x"
 
 
+def _latched(ros_client, msg_type, topic):
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    heard = []
+    ros_client.node.create_subscription(
+        msg_type, topic, heard.append,
+        QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    return heard
+
+
 def test_whole_graph_sculpts_in_the_voxel_sim_and_refuses_an_unknown_goal(launch, ros_client):
+    from sensor_msgs.msg import PointCloud2
+    from visualization_msgs.msg import MarkerArray
+    from sculpt_core.goals import load_goal
+    from sculpt_msgs_py.markers import marker_grasps
     launch_graph(launch, ["-p", "camera_rate:=2.0"])
     result, feedback = sculpt(ros_client, "pyramid", 2)
     assert not result.success and "unknown goal_name 'pyramid'" in result.message
@@ -29,6 +42,16 @@ def test_whole_graph_sculpts_in_the_voxel_sim_and_refuses_an_unknown_goal(launch
     # 0.05 mm; that a squeeze changes the clay is test_sim's.)
     ros_client.wait_for(lambda: len(seen) >= 4, 10, "a state after each grasp")
     assert not any(np.array_equal(a, b) for a, b in zip(seen, seen[1:]))
+    # for viewers, latched (a late subscriber still gets them): the goal, the executed grasps
+    goals = _latched(ros_client, PointCloud2, "/sculpt/goal_cloud")
+    executed = _latched(ros_client, MarkerArray, "/sculpt/executed_grasps")
+    ros_client.wait_for(lambda: goals and executed, 10, "the latched goal and grasps")
+    xyz = cloud_to_arrays(goals[-1]).xyz
+    np.testing.assert_allclose(xyz, load_goal("x"), atol=1e-6)
+    assert goals[-1].header.frame_id == "panda_link0"
+    drawn = marker_grasps(executed[-1])
+    assert len(drawn) == 3 and executed[-1].markers[1].header.frame_id == "panda_link0"
+    assert all(0.52 <= g[0] <= 0.68 and 0.004 <= g[4] <= 0.08 for g in drawn)
 
 
 def test_recorded_episode_replays_through_the_graph(launch, ros_client):

@@ -70,12 +70,13 @@ def test_every_node_of_the_shipped_files_exists_and_names_parameters_it_has(name
         assert node.environment["OMP_NUM_THREADS"] == "1"
 
 
-def test_the_simulated_cell_is_the_five_nodes_with_their_parameters_files():
+def test_the_simulated_cell_is_the_six_nodes_with_their_parameters_files():
     plan = plan_of("sim_cell")
     # the hardware, then its driver (stopped last but the hardware), the loop last (stopped
     # first); all respawn
     assert [(n.package, n.executable) for n in plan.nodes] == [
-        ("sculpt_sim", "fake_hardware"), ("sculpt_robot", "gripper_driver"),
+        ("sculpt_sim", "fake_hardware"), ("sculpt_perception", "cell_frames"),
+        ("sculpt_robot", "gripper_driver"),
         ("sculpt_perception", "cloud_fusion"), ("sculpt_policy", "policy_server"),
         ("sculpt_robot", "sculpt_loop")]
     assert all(n.respawn and n.respawn_delay == 1.0 and not n.shutdown_on_exit
@@ -89,12 +90,13 @@ def test_the_simulated_cell_is_the_five_nodes_with_their_parameters_files():
 
 def test_the_rehearsal_drives_franky_sim_through_the_franky_backend():
     nodes = by_name(plan_of("franky_sim_cell", {"slowdown": "2.0"}))
-    assert list(nodes) == ["franky_sim", "fake_hardware", "gripper_driver", "cloud_fusion",
-                           "policy_server", "sculpt_loop"]
+    assert list(nodes) == ["franky_sim", "fake_hardware", "cell_frames", "gripper_driver",
+                           "cloud_fusion", "policy_server", "sculpt_loop"]
     # the simulated robot is the cell: its exit stops it; everything else respawns
     assert nodes["franky_sim"].shutdown_on_exit and not nodes["franky_sim"].respawn
     assert all(n.respawn for name, n in nodes.items() if name != "franky_sim")
-    assert nodes["franky_sim"].parameters == (("hostname", "127.0.0.1"), ("slowdown", "2.0"))
+    assert nodes["franky_sim"].parameters[1:] == (("hostname", "127.0.0.1"),
+                                                  ("slowdown", "2.0"))
     assert nodes["fake_hardware"].parameters[1:] == (("mode", "follow"),)
     assert nodes["gripper_driver"].parameters[1:] == (
         ("backend", "franky"), ("robot_ip", "127.0.0.1"), ("realtime_config", "ignore"),
@@ -103,12 +105,13 @@ def test_the_rehearsal_drives_franky_sim_through_the_franky_backend():
 
 def test_the_real_cell_starts_four_realsense_cameras_and_the_franky_driver():
     plan = plan_of("real_cell", {**SERIALS, "robot_ip": "192.168.1.7"})
-    assert [n.name for n in plan.nodes] == ["gripper_driver", "cloud_fusion", "policy_server",
-                                            "sculpt_loop"]
+    assert [n.name for n in plan.nodes] == ["gripper_driver", "cell_frames", "cloud_fusion",
+                                            "policy_server", "sculpt_loop"]
     # a dead driver stops the robot cell (a new one would home the gripper, maybe on clay)
     assert [n.name for n in plan.nodes if n.shutdown_on_exit] == ["gripper_driver"]
-    assert [n.name for n in plan.nodes if n.respawn] == ["cloud_fusion", "policy_server",
-                                                        "sculpt_loop"]
+    assert [n.name for n in plan.nodes if n.respawn] == ["cell_frames", "cloud_fusion",
+                                                        "policy_server", "sculpt_loop"]
+    assert ("arm_id", "fr3") in by_name(plan)["cell_frames"].parameters
     assert by_name(plan)["gripper_driver"].parameters[1:] == (
         ("backend", "franky"), ("robot_ip", "192.168.1.7"), ("realtime_config", "enforce"))
     # realsense2_camera is not installed here: each include is reported with its command
@@ -138,7 +141,7 @@ def test_the_real_cell_needs_the_serials_unless_the_cameras_run_elsewhere():
                                               r"'cam1_serial' is required"):
         plan_of("real_cell")
     plan = plan_of("real_cell", {"cameras": "false"})
-    assert not plan.skipped and len(plan.nodes) == 4
+    assert not plan.skipped and len(plan.nodes) == 5
 
 
 def test_config_comes_from_sculpt_config_dir_when_it_is_set(tmp_path):
@@ -280,7 +283,7 @@ def test_bringup_appends_overrides_and_refuses_unknown_nodes(tmp_path):
                         str(REPO / "config/policy_server.yaml"), "-p", "warmup:=false"]
     assert env["HOME"] == "/home/lab" and env["OMP_WAIT_POLICY"] == "PASSIVE"
     with pytest.raises(ValueError, match="overrides for policyserver: sim_cell.launch.xml "
-                                         "starts fake_hardware, gripper_driver"):
+                                         "starts fake_hardware, cell_frames, gripper_driver"):
         Bringup("sim_cell", {"policyserver": []}, env=ENV)
     assert parse_launch_arguments(["a:=1", "b:=x:=y"]) == {"a": "1", "b": "x:=y"}
     with pytest.raises(ValueError, match="'robot_ip' is not NAME:=VALUE"):

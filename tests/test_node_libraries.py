@@ -232,3 +232,10 @@ def test_cloud_fusion_fuses_each_group_once_counts_every_frame_and_answers_captu
     assert not ok and cloud is None and "no camera clouds stamped after" in message
     assert {s.name: s for s in fusion.statuses("cloud_fusion")}[
         "cloud_fusion: fusion"].level == WARN
+    # A recalibration (cam2 2 cm off) is fused with from the next group on.
+    moved = cell.camera("cam2").base_from_camera.copy()
+    moved[:3, 3] += [0.0, 0.02, 0.0]
+    fusion.use_extrinsics({"cam2": moved})
+    assert np.allclose(fusion.cfg.camera("cam2").base_from_camera, moved)
+    with pytest.raises(ValueError, match="unknown camera"):
+        fusion.use_extrinsics({"cam9": moved})

@@ -119,3 +119,43 @@ def test_a_bad_parameter_is_an_error_naming_it(context):
         declare_parameters(make_node(context, rate=-1.0), NodeParameters)
     with pytest.raises(ParameterError, match=r"parameters.limits.rate: must be > 0"):
         declare_parameters(make_node(context, **{"limits.rate": 0.0}), NodeParameters)
+
+
+NODE_SCHEMAS = {
+    "cell_frames": "sculpt_perception.frames_service:FramesParameters",
+    "cloud_fusion": "sculpt_perception.fusion_service:FusionParameters",
+    "policy_server": "sculpt_policy.service:ServerParameters",
+    "gripper_driver": "sculpt_robot.arm_parameters:DriverParameters",
+    "sculpt_loop": "sculpt_robot.loop_parameters:LoopParameters",
+    "teach": "sculpt_robot.arm_parameters:TeachParameters",
+    "fake_hardware": "sculpt_sim.fake_cell:FakeHardwareParameters",
+    "franky_sim": "sculpt_sim.franky_arm_node:FrankySimParameters",
+    "live_view": "sculpt_bringup.live_view_node:LiveViewParameters",
+}
+
+
+@pytest.mark.parametrize("node", sorted(NODE_SCHEMAS))
+def test_every_node_parameter_is_described_and_its_yaml_documents_the_schema(node):
+    """What `ros2 param describe` shows: a description for every parameter, and the node's
+    config/ YAML names only parameters of the schema and mentions every one of them."""
+    import importlib
+    import re
+
+    import yaml
+    from helpers.ros_harness import REPO
+    module, name = NODE_SCHEMAS[node].split(":")
+    fields = schema.describe(getattr(importlib.import_module(module), name))
+    assert all(f["description"] for f in fields), [f["name"] for f in fields
+                                                   if not f["description"]]
+    source = (REPO / "config" / f"{node}.yaml").read_text()
+    params = yaml.safe_load(source)[node]["ros__parameters"]
+
+    def flat(d, prefix=""):
+        for k, v in d.items():
+            yield from flat(v, f"{prefix}{k}.") if isinstance(v, dict) else [prefix + k]
+    names = {f["name"] for f in fields}
+    assert set(flat(params)) <= names, set(flat(params)) - names
+    for f in fields:
+        assert re.search(rf"\b{re.escape(f['name'].split('.')[-1])}\b", source), f["name"]
+    ranged = [f for f in fields if f.get("minimum") is not None or f.get("above") is not None]
+    assert ranged or node in {"cell_frames"} or len(fields) < 3

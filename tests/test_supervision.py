@@ -13,7 +13,7 @@ import pytest
 from action_msgs.msg import GoalStatus
 
 from helpers.cell_graph import hardware_state, sculpt, start_sculpt, wait_cameras_live
-from helpers.ros_harness import SMOKE_CLAY
+from helpers.ros_harness import SMOKE_CLAY, VENV_BIN
 from sculpt_bringup.bringup import Bringup
 from sculpt_robot.bag import is_finished
 
@@ -46,6 +46,49 @@ def wait_squeezing(ros_client, timeout=120):
 
 def result_of(ros_client, handle, timeout=120):
     return ros_client.wait_future(handle.get_result_async(), timeout)
+
+
+def rehearse_the_protocol(ros_client, env, out, void_reason="clay knocked off the stage"):
+    """`sculpt-eval --cell` on the running cell, a scripted operator on its topics: it resets
+    the clay (/sim/reset) when asked, voids the first episode with a reason and keeps the next;
+    the tables count the void one and score the kept one."""
+    import json
+    import subprocess
+
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    from std_msgs.msg import String
+    from std_srvs.srv import Trigger
+    prompts = []
+    ros_client.node.create_subscription(
+        String, "/sculpt/eval/prompt", lambda m: prompts.append(m.data),
+        QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    answer = ros_client.node.create_publisher(String, "/sculpt/eval/operator", 10)
+    reset = ros_client.service(Trigger, "/sim/reset")
+    evaluation = subprocess.Popen(
+        [str(VENV_BIN / "sculpt-eval"), "--cell", "--out", str(out), "--shapes", "x",
+         "--runs", "1", "--max-grasps", "1", "--policy", "diffusion (M)=compact"],
+        env=env, stdout=open(out.parent / "cell_eval.log", "w"), stderr=subprocess.STDOUT)
+    answered, deadline = 0, time.monotonic() + 240
+    while evaluation.poll() is None and time.monotonic() < deadline:
+        if len(prompts) > answered:
+            question = prompts[answered]
+            answered += 1
+            if question.startswith("Reset the clay"):
+                assert ros_client.call(reset, Trigger.Request()).success
+                reply = "ready"
+            else:
+                reply = f"void {void_reason}" if answered == 2 else "keep"
+            answer.publish(String(data=reply))
+        time.sleep(0.1)
+    assert evaluation.wait(timeout=30) == 0, (out.parent / "cell_eval.log").read_text()
+    [first, second] = json.loads((out / "results.json").read_text())["x"]["diffusion (M)"]
+    assert first["void"] == void_reason and second["void"] is None
+    assert second["n_grasps"] == 1 and second["via"] == "cell" and second["final_state"]
+    table = (out / "tables.md").read_text()
+    assert f"| diffusion (M) | {second['chamfer']:.4f}" in table
+    assert f"1 (0; 1 void: {void_reason})" in table
+    assert (out / "cd_curves.png").is_file() and (out / "final_shapes.png").is_file()
+    assert answered == 4
 
 
 def test_the_cell_survives_a_dead_policy_server_and_driver_and_stops_in_order(
@@ -153,6 +196,7 @@ def test_the_franky_sim_cell_survives_a_dead_driver(ros_domain, ros_client, tmp_
         print(f"[supervision, franky-sim] gripper_driver killed mid-grasp: aborted after "
               f"{aborted_s:.1f} s ({res.result.message!r}); next episode done "
               f"{time.monotonic() - killed:.1f} s after the kill")
+        rehearse_the_protocol(ros_client, env, tmp_path / "cell_eval")
         t0 = time.monotonic()
         codes = cell.stop()
         assert codes == {name: 0 for name in cell.processes}, codes

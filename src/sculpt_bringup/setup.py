@@ -28,6 +28,7 @@ setup(
     entry_points={
         "console_scripts": [
             "bringup = sculpt_bringup.bringup:main",
+            "live_view = sculpt_bringup.live_view_node:main",
         ],
     },
 )

@@ -12,6 +12,8 @@
   <exec_depend>sculpt_msgs_py</exec_depend>
   <exec_depend>sculpt_core</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-fpsample-pip</exec_depend>

@@ -25,6 +25,7 @@ setup(
     entry_points={
         "console_scripts": [
             "cloud_fusion = sculpt_perception.cloud_fusion_node:main",
+            "cell_frames = sculpt_perception.cell_frames_node:main",
         ],
     },
 )

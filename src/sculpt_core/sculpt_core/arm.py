@@ -62,11 +62,13 @@ class HandPose:
 
 @dataclass(frozen=True)
 class ArmState:
-    """What the arm measured: the hand pose and the fingertip distance (m). ``pose`` is None
-    for a backend that reports no state (then neither is ``width`` known)."""
+    """What the arm measured: the hand pose, the fingertip distance (m) and, from a real arm,
+    its joint positions. ``pose`` is None for a backend that reports no state (then neither is
+    ``width`` known)."""
 
     pose: HandPose | None
     width: float | None = None
+    joints: tuple | None = None      # the arm's 7 joint positions (rad), where the backend has them
 
 
 class Arm(Protocol):

@@ -23,10 +23,17 @@ def cd_curve(run):
 
 
 def summarise(runs) -> dict:
+    """Mean and spread of the kept runs; a run an operator marked void (``void``: its reason)
+    is counted, with its reason, and left out of every figure."""
     keys = ("chamfer", "emd", "hausdorff", "n_grasps", "inference_time")
+    voided = [r for r in runs if r.get("void")]
+    runs = [r for r in runs if not r.get("void")]
     out = {k: (float(np.mean([r[k] for r in runs])), float(np.std([r[k] for r in runs])))
-           for k in keys}
+           if runs else (float("nan"), float("nan")) for k in keys}
     out["runs"], out["failed"] = len(runs), sum(bool(r.get("failed")) for r in runs)
+    if voided:
+        out["void"] = len(voided)
+        out["void_reasons"] = [r["void"] for r in voided]
     gaps = [g for g in (overshoot(r) for r in runs) if g is not None]
     if gaps:
         out["overshoot"] = {"mean": float(np.mean(gaps)), "max": float(np.max(gaps)),
@@ -43,7 +50,7 @@ def confusion(results: dict, goals: dict, runs: int) -> dict:
             continue
         for name, records in policies.items():
             row = out.setdefault(name, {}).setdefault(given, {g: 0 for g in goals})
-            for r in records[:runs]:
+            for r in [r for r in records if not r.get("void")][:runs]:
                 final = np.asarray(r["final_state"])
                 closest = min(goals, key=lambda g: chamfer(final, goals[g]))
                 row[closest] += 1

@@ -78,7 +78,8 @@ def episode_settings(record: dict) -> dict:
     """What an episode was run with, beyond its policy and seed: the start blocks ('default' or
     'varied') and the loop settings (records without them ran the defaults)."""
     varied = (record.get("start") or {}).get("size") is not None
-    return {"starts": "varied" if varied else "default",
+    starts = "cell" if record.get("via") == "cell" else "varied" if varied else "default"
+    return {"starts": starts,
             "loop": record.get("loop") or loop_record(False, 0)}
 
 

@@ -3,6 +3,8 @@
     sculpt-eval --data DATA --out out/eval [--shapes x line cone] [--runs 5]
         [--policy NAME=SPEC ...] [--max-grasps 15] [--observation cameras|truth] [--ros]
         [--clay mpm|voxel] [--starts default|varied] [--replan-each-grasp] [--min-grasps K]
+    sculpt-eval --cell --out out/cell_eval --policy NAME=SERVED_NAME ... [--data DATA]
+        [--operator-timeout S]     # the paper's protocol on a running cell (cell_protocol.py)
 
 Each policy (spec as for policy_server: a checkpoint dir, heuristic[:mode], vinn:ckpt:data;
 ``{shape}`` in a spec is replaced by the shape, for single-goal policies) sculpts each shape
@@ -52,7 +54,8 @@ def resolve_spec(spec: str, shape: str, data: Path) -> str:
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description="Closed-loop evaluation in the simulated cell.")
-    parser.add_argument("--data", type=Path, required=True, help="demonstrations (for 'demo')")
+    parser.add_argument("--data", type=Path, help="demonstrations (the 'demo' row, VINN); "
+                        "required but with --cell")
     parser.add_argument("--out", type=Path, default=Path("out/eval"))
     parser.add_argument("--shapes", nargs="+", default=list(SHAPE_DIRS))
     parser.add_argument("--runs", type=int, default=5)
@@ -72,7 +75,17 @@ def main(argv=None) -> None:
     parser.add_argument("--tsne", default="models/compact", help="checkpoint for tsne.png")
     parser.add_argument("--ros", action="store_true",
                         help="run the episodes through the ROS graph (cameras observation)")
+    parser.add_argument("--cell", action="store_true", help=(
+        "a running cell (the real one, or franky_sim_cell) through ROS: the operator resets "
+        "the clay before each episode and keeps or voids it after (sculpt_eval.cell_protocol);"
+        " --policy names are the policies its policy_server serves"))
+    parser.add_argument("--operator-timeout", type=float, default=3600.0,
+                        help="--cell: seconds to wait for an operator answer")
     args = parser.parse_args(argv)
+    if args.data is None and not args.cell:
+        parser.error("--data is required (but with --cell)")
+    if args.cell and not args.policy:
+        parser.error("--cell needs --policy NAME=SERVED_NAME (the names policy_server serves)")
     if args.ros and (args.starts != "default" or args.replan_each_grasp or args.min_grasps):
         parser.error("--starts varied, --replan-each-grasp and --min-grasps need the library "
                      "episodes (the ROS graph takes them from sculpt_loop's parameters)")
@@ -80,14 +93,16 @@ def main(argv=None) -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     results_path = args.out / "results.json"
     results = json.loads(results_path.read_text()) if results_path.exists() else {}
-    wanted = {"starts": args.starts,
+    wanted = {"starts": "cell" if args.cell else args.starts,
               "loop": loop_record(args.replan_each_grasp, args.min_grasps)}
     saved = settings_mismatch(results, wanted)
     if saved is not None:
         parser.error(f"{results_path} holds episodes run with {saved}, not {wanted}: resuming "
                      f"would mix them, use another --out")
-    sim = SimulatedCell(seed=0, backend=args.clay)
     goals = {s: load_goal(s) for s in args.shapes}
+    if args.cell:
+        return cell_protocol(args, specs, results, results_path, goals)
+    sim = SimulatedCell(seed=0, backend=args.clay)
     jobs = [(s, n, r) for s in args.shapes for n in specs for r in range(args.runs)]
     todo = [j for j in jobs if len(results.get(j[0], {}).get(j[1], [])) <= j[2]]
     resolved = {(s, n): resolve_spec(specs[n], s, args.data) for s, n, _ in todo}
@@ -150,6 +165,45 @@ def main(argv=None) -> None:
         print(f"no t-SNE: {exc}")
     print(markdown_tables(summary, noise, matrix))
     print(f"wrote {args.out}/tables.md, results.json, final_shapes.png, cd_curves.png, tsne.png")
+
+
+def cell_protocol(args, specs: dict, results: dict, results_path: Path, goals: dict) -> None:
+    """``--runs`` kept episodes per goal and policy on a running cell; a voided one is kept in
+    the records (and the table counts it) and run again. Resumable per episode."""
+    from .cell_protocol import CellEpisodes
+
+    def kept(shape, name):
+        return [r for r in results.get(shape, {}).get(name, []) if not r.get("void")]
+
+    with CellEpisodes(args.operator_timeout) as cell:
+        for shape in args.shapes:
+            for name, served in specs.items():
+                while len(kept(shape, name)) < args.runs:
+                    record = cell.run(served, shape, len(kept(shape, name)), args.max_grasps)
+                    results.setdefault(shape, {}).setdefault(name, []).append(record)
+                    tmp = results_path.with_suffix(".tmp")
+                    tmp.write_text(json.dumps(results))
+                    tmp.replace(results_path)
+    demos = read_demos(args.data) if args.data else []
+    summary = {}
+    for shape in args.shapes:
+        rows = {n: summarise(results[shape][n]) for n in specs if results.get(shape, {}).get(n)}
+        shape_demos = [d for d in demos if d.shape == SHAPE_DIRS[shape]]
+        if shape_demos:
+            rows["demo (expert)"] = summarise([
+                {**all_metrics(d.states[-1], goals[shape]), "n_grasps": len(d.actions),
+                 "inference_time": 0.0} for d in shape_demos])
+        summary[shape] = rows
+    matrix = confusion({s: results.get(s, {}) for s in args.shapes}, goals, args.runs)
+    (args.out / "tables.md").write_text(markdown_tables(summary, {}, matrix))
+    (args.out / "summary.json").write_text(json.dumps(
+        {"summary": summary, "confusion": matrix}, indent=2))
+    cd_curves_png({s: results.get(s, {}) for s in args.shapes}, args.out / "cd_curves.png",
+                  args.runs)
+    final_shapes_png({s: results.get(s, {}) for s in args.shapes}, goals,
+                     args.out / "final_shapes.png")
+    print(markdown_tables(summary, {}, matrix))
+    print(f"wrote {args.out}/tables.md, results.json, final_shapes.png, cd_curves.png")
 
 
 if __name__ == "__main__":

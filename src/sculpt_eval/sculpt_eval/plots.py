@@ -17,7 +17,8 @@ def cd_curves_png(results, path, runs: int) -> None:
     fig, axes = plt.subplots(1, len(shapes), figsize=(4 * len(shapes), 3.2), squeeze=False)
     for ax, shape in zip(axes[0], shapes):
         for name, records in sorted(results[shape].items()):
-            curves = [c for c in (cd_curve(r) for r in records[:runs]) if c is not None]
+            kept = [r for r in records if not r.get("void")][:runs]
+            curves = [c for c in (cd_curve(r) for r in kept) if c is not None]
             if not curves:
                 continue
             length = max(len(c) for c in curves)

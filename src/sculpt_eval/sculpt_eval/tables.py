@@ -18,10 +18,15 @@ def markdown_tables(summary: dict, noise: dict, matrix: dict | None = None) -> s
                          f"{s['hausdorff'][0]:.4f} ± {s['hausdorff'][1]:.4f} | "
                          f"{s['n_grasps'][0]:.1f} ± {s['n_grasps'][1]:.1f} | "
                          f"{s['inference_time'][0]:.3f} ± {s['inference_time'][1]:.3f} | "
-                         f"{s['runs']} ({s['failed']}) |")
-        n = noise[shape]
-        lines += ["", f"Noise floor (two samplings of one surface): CD {n['chamfer']:.4f},"
-                  f" EMD {n['emd']:.4f}, Hausdorff {n['hausdorff']:.4f} (m).", ""]
+                         f"{s['runs']} ({s['failed']}"
+                         + (f"; {s['void']} void: {'; '.join(s['void_reasons'])}"
+                            if s.get("void") else "") + ") |")
+        n = noise.get(shape)
+        if n is not None:
+            lines += ["", f"Noise floor (two samplings of one surface): CD {n['chamfer']:.4f},"
+                      f" EMD {n['emd']:.4f}, Hausdorff {n['hausdorff']:.4f} (m).", ""]
+        else:
+            lines += [""]
         stops = [(name, s["overshoot"]) for name, s in rows.items() if "overshoot" in s]
         if stops:
             lines += ["| policy | final - best CD, mean (mm) | max (mm) | "

@@ -20,7 +20,10 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 from sculpt_msgs.srv import CaptureCloud
 
+from sculpt_core.cell_config import load_extrinsics
 from sculpt_core.diagnostics import Throttled
+from sculpt_core.file_watch import FileWatch
+from sculpt_core.paths import config_path
 from sculpt_msgs_py.diagnostics_ros import attach_diagnostics
 from sculpt_msgs_py.parameters import declare_parameters
 from sculpt_msgs_py.point_cloud2 import stamp_to_ns
@@ -61,12 +64,26 @@ class CloudFusionNode(Node):
                             callback_group=ReentrantCallbackGroup())
         attach_diagnostics(self, lambda: self.fusion.statuses(self.get_name()),
                            p.diagnostics_period, callback_group=MutuallyExclusiveCallbackGroup())
+        if p.extrinsics_file:        # a recalibration is used without a restart
+            self.extrinsics = FileWatch(config_path(p.extrinsics_file))
+            self.create_timer(1.0, self._watch_extrinsics,
+                              callback_group=MutuallyExclusiveCallbackGroup())
         self.liveness_period_s = max(p.camera_timeout / 4, 0.05)
         self.create_timer(self.liveness_period_s, self._take_if_idle,
                           callback_group=MutuallyExclusiveCallbackGroup())
         self.get_logger().info(
             f"fusing {len(topics)} cameras ({', '.join(topics)}) -> {p.output_topic}; capture "
             f"on {p.capture_service}; at least {p.min_cameras} cameras")
+
+    def _watch_extrinsics(self) -> None:
+        if not self.extrinsics.changed():
+            return
+        self.extrinsics.mark()
+        try:
+            self.fusion.use_extrinsics(load_extrinsics(self.extrinsics.path))
+            self.get_logger().info(f"extrinsics changed: fusing with {self.extrinsics.path}")
+        except (ValueError, OSError) as exc:
+            self.get_logger().warning(f"kept the previous extrinsics: {exc}")
 
     def now_ns(self) -> int:
         return self.get_clock().now().nanoseconds

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
@@ -109,6 +109,18 @@ class CloudFusion:
         self.published = RateMeter()
         self.captures = {"succeeded": 0, "failed": 0}
         self.last_failure, self.last_failure_ns = "", None
+
+    def use_extrinsics(self, extrinsics: dict) -> None:
+        """New base <- optical transforms ({camera: 4x4}, a recalibration) for the next fusions;
+        an unknown camera is a ValueError and changes nothing."""
+        names = {c.name for c in self.cfg.cameras}
+        unknown = sorted(set(extrinsics) - names)
+        if unknown:
+            raise ValueError(f"extrinsics for unknown camera(s) {unknown} (cameras: "
+                             f"{sorted(names)})")
+        self.cfg = replace(self.cfg, cameras=tuple(
+            replace(c, base_from_camera=np.asarray(extrinsics[c.name], np.float64))
+            if c.name in extrinsics else c for c in self.cfg.cameras))
 
     @property
     def capturing(self) -> bool:

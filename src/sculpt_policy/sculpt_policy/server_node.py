@@ -20,11 +20,12 @@ from visualization_msgs.msg import MarkerArray
 
 from sculpt_core.cell_config import load_cell
 from sculpt_msgs_py.diagnostics_ros import attach_diagnostics
+from sculpt_msgs_py.markers import PLANNED, grasp_markers
 from sculpt_msgs_py.parameters import declare_parameters
 from sculpt_msgs_py.runtime import run_node
 
 from .registry import make_predictor
-from .service import PolicyService, ServerParameters, planned_grasp_markers
+from .service import PolicyService, ServerParameters
 from .synthetic import synthetic_clouds
 
 
@@ -57,7 +58,7 @@ class PolicyServer(Node):
     def predict(self, request, response):
         grasps = self.service.answer(request, response)
         if grasps is not None:
-            self.markers.publish(planned_grasp_markers(grasps, request.state.header))
+            self.markers.publish(grasp_markers(grasps, request.state.header, PLANNED))
         return response
 
 

@@ -213,19 +213,3 @@ class PolicyService:
              "failed_recent": failed, "window_s": window, "last_rejection": self.last_rejection,
              "last_failure": self.last_failure}, device)
         return [policies, latency, requests]
-
-
-def planned_grasp_markers(grasps, header):
-    """visualization_msgs/MarkerArray of a chunk: one flat box per grasp, across its closing
-    axis and as wide as its final width (the previous chunk's are deleted)."""
-    from visualization_msgs.msg import Marker, MarkerArray
-    out = MarkerArray(markers=[Marker(action=Marker.DELETEALL, header=header)])
-    for i, (x, y, z, yaw, width) in enumerate(grasps):
-        m = Marker(header=header, ns="planned_grasps", id=i, type=Marker.CUBE,
-                   action=Marker.ADD)
-        m.pose.position.x, m.pose.position.y, m.pose.position.z = float(x), float(y), float(z)
-        m.pose.orientation.z, m.pose.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
-        m.scale.x, m.scale.y, m.scale.z = max(float(width), 0.002), 0.04, 0.004
-        m.color.r, m.color.g, m.color.b, m.color.a = 1.0, 0.3 * i, 0.1, 0.8
-        out.markers.append(m)
-    return out

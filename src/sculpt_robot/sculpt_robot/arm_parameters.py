@@ -47,6 +47,12 @@ class DriverParameters(ArmParameters):
                                   "straight up off the clay")
     diagnostics_period: float = setting(1.0, above=0.0, unit="s",
                                         description="between /diagnostics messages")
+    tf_period: float = setting(0.2, above=0.0, unit="s", description=(
+        "between measured-state reads that publish the fingertip frame on /tf and, on the "
+        "franky backend, /joint_states"))
+    arm_id: str = setting("fr3", description="franka_description's arm_id of the arm in use "
+                          "(fr3, fp3, panda): /joint_states names <arm_id>_joint1..7 and "
+                          "<arm_id>_finger_joint1/2")
     shutdown_wait: float = setting(30.0, above=0.0, unit="s", description="at SIGINT / SIGTERM "
                                    "mid-grasp: the longest wait for its safe abort before exit")
 

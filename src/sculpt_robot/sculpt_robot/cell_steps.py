@@ -57,6 +57,7 @@ class CellSteps:
         self.driver = EndpointWatch()
         self.policy = EndpointWatch()
         self.recorder = None          # the running episode's EpisodeRecorder, or None
+        self.on_executed = lambda grasp: None     # each grasp the driver executed
         # whether the running episode is to end (its cancel, or the node's shutdown)
         self.cancel_requested: Callable[[], bool] = lambda: False
         self.seed = 0                 # the episode's seed (0: random sampling)
@@ -160,6 +161,7 @@ class CellSteps:
         end = self.now_ns()
         if self.recorder is not None:
             self.recorder.grasp(vector_to_grasp(grasp), end)
+        self.on_executed(grasp)
         return end
 
 

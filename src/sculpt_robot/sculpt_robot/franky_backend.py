@@ -379,9 +379,13 @@ class FrankyBackend:
             width = float(self.gripper.width)
         except Exception as exc:
             raise self._latch(f"franky {command}: reading the robot state failed", exc) from exc
+        try:                          # for /joint_states only: never fails a command
+            joints = tuple(float(q) for q in self.robot.current_joint_positions)
+        except Exception:
+            joints = None
         x, y, z = (float(v) for v in pose.translation)
         return ArmState(HandPose(x, y, z, float(yaw_from_hand_quaternion(pose.quaternion))),
-                        width)
+                        width, joints)
 
     def _move(self, pose: HandPose, speed, guarded, gen0):
         f = self.franky

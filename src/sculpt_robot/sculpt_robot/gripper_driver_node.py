@@ -11,7 +11,10 @@ fingers and lifts straight up, and goals are refused until /sculpt/reset_estop. 
 outside the cell config's workspace are aborted with the limit they break, whoever sends
 them. After each squeeze the measured hand pose and finger width go out on ``squeeze_topic``
 (sculpt_msgs/Grasp). /diagnostics: ``gripper_driver: backend``, ``: e-stop``, ``: gripper``
-(PlanExecutor.statuses).
+(PlanExecutor.statuses). Every ``tf_period`` the measured state goes out as the fingertip
+frame (base -> sculpt_fingertips, /tf) and, from a backend that reads joints (franky), as
+/joint_states (franka_description's names for ``arm_id``), for robot_state_publisher; the sim
+backend is read between grasps only (its state is a service call to the simulator).
 """
 from __future__ import annotations
 
@@ -21,16 +24,20 @@ import time
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
+from sensor_msgs.msg import JointState
 from sculpt_msgs.action import ExecuteGrasp
 from sculpt_msgs.msg import Grasp
 from std_srvs.srv import Trigger
+from tf2_msgs.msg import TFMessage
 
 from sculpt_core.cell_config import load_cell
 from sculpt_core.executor import PlanExecutor
+from sculpt_core.frames import fingertip_transform
 from sculpt_msgs_py.diagnostics_ros import attach_diagnostics
 from sculpt_msgs_py.grasp import grasp_to_vector
 from sculpt_msgs_py.parameters import declare_parameters
 from sculpt_msgs_py.runtime import run_node
+from sculpt_msgs_py.tf import DYNAMIC_QOS, tf_message
 
 from .arm_parameters import DriverParameters
 from .backends import hardware_id, make_arm
@@ -59,6 +66,11 @@ class GripperDriver(Node):
                             callback_group=MutuallyExclusiveCallbackGroup())
         self.create_service(Trigger, "/sculpt/reset_estop", self.reset_estop,
                             callback_group=MutuallyExclusiveCallbackGroup())
+        self.cell, self.arm_id = cell, p.arm_id
+        self.tf_pub = self.create_publisher(TFMessage, "/tf", DYNAMIC_QOS)
+        self.joints_pub = self.create_publisher(JointState, "/joint_states", 10)
+        self.create_timer(p.tf_period, self._publish_state,
+                          callback_group=MutuallyExclusiveCallbackGroup())
         attach_diagnostics(self, lambda: self.executor_.statuses(
             self.get_name(), self.backend_name, self.hardware_id), p.diagnostics_period)
         self.get_logger().info(f"gripper driver ({p.backend} backend) on /sculpt/execute_grasp")
@@ -66,6 +78,26 @@ class GripperDriver(Node):
     def _publish_squeeze(self, pose, width):
         self.squeezes.publish(Grasp(x=pose.x, y=pose.y, z=pose.z, yaw=pose.yaw,
                                     width=float(width)))
+
+    def _publish_state(self):
+        if self.backend_name == "sim" and self.executor_.busy.locked():
+            return
+        try:
+            state = self.executor_.arm.state()
+        except Exception:          # not connected, faulted: diagnostics say so
+            return
+        if state.pose is None:
+            return
+        stamp = self.get_clock().now().to_msg()
+        tcp = fingertip_transform(self.cell, *state.pose.as_tuple())
+        self.tf_pub.publish(tf_message([tcp], stamp))
+        if state.joints is not None and len(state.joints) == 7 and state.width is not None:
+            names = [f"{self.arm_id}_joint{i}" for i in range(1, 8)] + \
+                [f"{self.arm_id}_finger_joint{i}" for i in (1, 2)]
+            msg = JointState(name=names, position=[*map(float, state.joints),
+                                                   state.width / 2, state.width / 2])
+            msg.header.stamp = stamp
+            self.joints_pub.publish(msg)
 
     def on_goal(self, goal_request):
         refusal = "the driver is shutting down" if self.stopping.is_set() else \

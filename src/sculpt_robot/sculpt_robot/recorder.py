@@ -7,11 +7,16 @@ record directory (sculpt_robot.bag holds the format and its crash safety).
     recorder.state(camera_msgs, fused_msg, now_ns)   # one state: its camera clouds + fused cloud
     recorder.grasp(grasp_msg, now_ns)             # after each executed grasp
     recorder.goal(goal_msg, now_ns)               # a goal known only at the end (teaching)
+    recorder.context(topic, msg, now_ns)          # /tf, /diagnostics while an episode runs
+    recorder.latched(topic, key, msg)             # /tf_static: kept, written into each episode
     recorder.close()
+
+Writes come from several callback threads (the episode's, the context subscriptions'): one lock.
 """
 from __future__ import annotations
 
 import re
+import threading
 from datetime import datetime
 from pathlib import Path
 from typing import Callable
@@ -42,9 +47,15 @@ class EpisodeRecorder:
         self.record_dir = Path(record_dir)
         self.writer: EpisodeWriter | None = None
         self.path: Path | None = None
+        self.lock = threading.RLock()
+        self._latched: dict = {}             # (topic, key) -> (msg, stamp_ns)
         repair_unfinished(self.record_dir, log)
 
     def start(self, name: str, goal_msg, stamp_ns: int) -> Path:
+        with self.lock:
+            return self._start(name, goal_msg, stamp_ns)
+
+    def _start(self, name: str, goal_msg, stamp_ns: int) -> Path:
         self.close()
         name = re.sub(r"[^a-z0-9_]+", "_", name.strip().lower()).strip("_") or "goal"
         base = f"{name}_{datetime.now().strftime('%Y%m%d_%H%M%S')}"
@@ -54,27 +65,42 @@ class EpisodeRecorder:
             path = self.record_dir / f"{base}_{k}"
         self.record_dir.mkdir(parents=True, exist_ok=True)
         self.writer, self.path = EpisodeWriter(path), path
+        for (topic, _), (msg, latched_ns) in self._latched.items():
+            self.writer.write(topic, msg, min(latched_ns, stamp_ns))
         if goal_msg is not None:
             self.writer.write(GOAL_TOPIC, goal_msg, stamp_ns)
         return path
 
     def goal(self, goal_msg, stamp_ns: int) -> None:
-        if self.writer is not None:
-            self.writer.write(GOAL_TOPIC, goal_msg, stamp_ns)
+        self.context(GOAL_TOPIC, goal_msg, stamp_ns)
+
+    def context(self, topic: str, msg, stamp_ns: int) -> None:
+        with self.lock:
+            if self.writer is not None:
+                self.writer.write(topic, msg, stamp_ns)
+
+    def latched(self, topic: str, key, msg, stamp_ns: int) -> None:
+        """A latched message (one per publisher on /tf_static): written now if an episode is
+        open, and at the start of every later one."""
+        with self.lock:
+            self._latched[(topic, key)] = (msg, stamp_ns)
+            if self.writer is not None:
+                self.writer.write(topic, msg, stamp_ns)
 
     def state(self, camera_msgs: dict, fused_msg, stamp_ns: int) -> None:
         """{topic: PointCloud2} of the cameras behind this state, and the fused cloud."""
-        if self.writer is None:
-            return
-        for topic, msg in camera_msgs.items():
-            self.writer.write(topic, msg, stamp_ns)
-        self.writer.write(FUSED_TOPIC, fused_msg, stamp_ns)
+        with self.lock:
+            if self.writer is None:
+                return
+            for topic, msg in camera_msgs.items():
+                self.writer.write(topic, msg, stamp_ns)
+            self.writer.write(FUSED_TOPIC, fused_msg, stamp_ns)
 
     def grasp(self, grasp_msg, stamp_ns: int) -> None:
-        if self.writer is not None:
-            self.writer.write(GRASP_TOPIC, grasp_msg, stamp_ns)
+        self.context(GRASP_TOPIC, grasp_msg, stamp_ns)
 
     def close(self) -> None:
-        if self.writer is not None:
-            self.writer.close()
-            self.writer = None
+        with self.lock:
+            if self.writer is not None:
+                self.writer.close()
+                self.writer = None

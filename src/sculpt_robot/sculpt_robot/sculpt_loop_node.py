@@ -10,7 +10,9 @@ with its bag closed, before the process exits. Starting the
 node loads no model (no torch): policies live in policy_server.
 
 /diagnostics (every ``diagnostics_period``): ``sculpt_loop: episode`` and ``sculpt_loop:
-servers`` (sculpt_core.episode.EpisodeMonitor).
+servers`` (sculpt_core.episode.EpisodeMonitor). For viewers: the episode's goal cloud on
+/sculpt/goal_cloud and its executed grasps on /sculpt/executed_grasps (MarkerArray), both
+latched. With ``record_dir``, /tf_static, /tf and /diagnostics go into the bag too.
 """
 from __future__ import annotations
 
@@ -18,9 +20,15 @@ import threading
 import time
 
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
-from rclpy.callback_groups import ReentrantCallbackGroup
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
+from std_msgs.msg import Header
+from rclpy.qos import DurabilityPolicy, QoSProfile
 from sculpt_msgs.action import Sculpt
+from sensor_msgs.msg import PointCloud2
+from visualization_msgs.msg import MarkerArray
+from tf2_msgs.msg import TFMessage
 
 from sculpt_core.cell_config import load_cell
 from sculpt_core.episode import EpisodeMonitor, EpisodeOutcome
@@ -28,15 +36,19 @@ from sculpt_core.goals import load_goal
 from sculpt_core.loop import LoopAborted, Observation, sculpt
 from sculpt_msgs_py.diagnostics_ros import attach_diagnostics
 from sculpt_msgs_py.grasp import vector_to_grasp
+from sculpt_msgs_py.markers import EXECUTED, grasp_markers
 from sculpt_msgs_py.parameters import declare_parameters
 from sculpt_msgs_py.point_cloud2 import arrays_to_cloud, checked_xyz, cloud_size
 from sculpt_msgs_py.runtime import run_node
+from sculpt_msgs_py.tf import DYNAMIC_QOS, STATIC_LISTENER_QOS
 
+from .bag import GOAL_TOPIC
 from .cell_steps import CellSteps
 from .loop_parameters import LoopParameters
 from .recorder import EpisodeRecorder
 
 SHUTDOWN_REASON = "sculpt_loop shutting down"
+EXECUTED_TOPIC = "/sculpt/executed_grasps"  # its executed grasps, visualization_msgs markers
 RESULT_FLUSH_S = 0.5     # after the episode's end: rclpy sends its result once execute returns
 
 
@@ -52,6 +64,14 @@ class SculptLoopNode(Node):
                                [c.topic for c in cell.cameras] if self.recorder else (),
                                ReentrantCallbackGroup())
         self.steps.seed = p.seed
+        # the episode's goal, latched for viewers that join later; its executed grasps
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.goal_pub = self.create_publisher(PointCloud2, GOAL_TOPIC, latched)
+        self.executed_pub = self.create_publisher(MarkerArray, EXECUTED_TOPIC, latched)
+        self.executed: list = []
+        self.steps.on_executed = self._executed
+        if self.recorder is not None:
+            self._record_context()
         self.busy = threading.Lock()
         self.stopping = threading.Event()
         self.server = ActionServer(self, Sculpt, "/sculpt/sculpt", self.execute,
@@ -62,6 +82,27 @@ class SculptLoopNode(Node):
                                                                self.steps.reachable()),
                            p.diagnostics_period)
         self.get_logger().info("sculpt loop on /sculpt/sculpt")
+
+    def _executed(self, grasp):
+        self.executed.append([float(v) for v in grasp])
+        self._publish_executed()
+
+    def _publish_executed(self):
+        header = Header(frame_id=self.steps.base_frame, stamp=self.get_clock().now().to_msg())
+        self.executed_pub.publish(grasp_markers(self.executed, header, EXECUTED))
+
+    def _record_context(self):
+        """Episode bags hold the TF tree and the cell's diagnostics beside the clouds."""
+        group = MutuallyExclusiveCallbackGroup()
+        self.create_subscription(
+            TFMessage, "/tf_static", lambda m: self.recorder.latched(
+                "/tf_static", tuple(t.child_frame_id for t in m.transforms), m,
+                self.steps.now_ns()), STATIC_LISTENER_QOS, callback_group=group)
+        for msg_type, topic, qos in ((TFMessage, "/tf", DYNAMIC_QOS),
+                                     (DiagnosticArray, "/diagnostics", 10)):
+            self.create_subscription(
+                msg_type, topic, lambda m, t=topic: self.recorder.context(
+                    t, m, self.steps.now_ns()), qos, callback_group=group)
 
     def on_goal(self, request):
         if self.stopping.is_set():
@@ -98,6 +139,9 @@ class SculptLoopNode(Node):
             self.steps.cancel_requested = interrupted
             try:
                 goal = self.resolve_goal(request)
+                self.goal_pub.publish(goal.message)
+                self.executed = []
+                self._publish_executed()
                 if self.recorder is not None:
                     self.recorder.start(request.goal_name, goal.message, self.steps.now_ns())
                     self.steps.recorder = self.recorder

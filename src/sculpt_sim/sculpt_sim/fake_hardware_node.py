@@ -3,7 +3,8 @@
 
 ROS wiring only, over sculpt_sim.fake_cell.FakeCell (parameters: FakeHardwareParameters
 there). Every mode publishes the cell's camera topics as realsense-ros would (sensor-data QoS,
-the calibrated optical frame ids, organised xyz+rgb); sim and replay also serve the arm's
+the calibrated optical frame ids, organised xyz+rgb) and, on /tf_static, each camera's
+camN_link -> ... -> optical chain as realsense-ros does (sculpt_core.realsense); sim and replay also serve the arm's
 sculpt_msgs/srv/HardwareCommand on ``hardware_service`` (and ``<hardware_service>/stop``,
 std_srvs/Trigger, in its own group so that it overtakes a move), so gripper_driver runs the
 same code path as on the real robot.
@@ -25,10 +26,13 @@ from sensor_msgs.msg import PointCloud2
 from sculpt_msgs.msg import Grasp
 from sculpt_msgs.srv import HardwareCommand
 from std_srvs.srv import Trigger
+from tf2_msgs.msg import TFMessage
 
+from sculpt_core.frames import realsense_transforms
 from sculpt_msgs_py.grasp import grasp_to_vector
 from sculpt_msgs_py.parameters import declare_parameters
 from sculpt_msgs_py.runtime import run_node
+from sculpt_msgs_py.tf import STATIC_QOS, tf_message
 
 from .fake_cell import FakeCell, FakeHardwareParameters
 
@@ -41,6 +45,9 @@ class FakeHardware(Node):
         self.add_on_set_parameters_callback(self._on_parameters)
         self.pubs = [self.create_publisher(PointCloud2, c.topic, qos_profile_sensor_data)
                      for c in self.cell.cell.cameras]
+        self.camera_frames = self.create_publisher(TFMessage, "/tf_static", STATIC_QOS)
+        self.camera_frames.publish(tf_message(realsense_transforms(self.cell.cell),
+                                              self.get_clock().now().to_msg()))
         if p.mode in ("sim", "follow"):
             self.create_service(Trigger, "/sim/reset", self.reset,
                                 callback_group=MutuallyExclusiveCallbackGroup())

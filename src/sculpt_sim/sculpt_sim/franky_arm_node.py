@@ -4,23 +4,32 @@ libfranka network protocol) for rehearsing the real configuration without an arm
 gripper_driver with ``backend:=franky robot_ip:=<hostname> realtime_config:=ignore`` drives it
 exactly as it drives a real robot; fake_hardware in ``follow`` mode keeps the simulated clay and
 cameras in step with the squeezes the driver reports (launch/franky_sim_cell.launch.xml).
-Parameters: ``hostname`` (the address the robot and gripper servers bind, ports 1337/1338),
-``slowdown`` (wall seconds per simulated second: slack for the 1 kHz loop on shared cores).
+Parameters: FrankySimParameters (config/franky_sim.yaml documents them).
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from rclpy.node import Node
 
+from sculpt_core.schema import setting
+from sculpt_msgs_py.parameters import declare_parameters
 from sculpt_msgs_py.runtime import run_node
+
+
+@dataclass(frozen=True)
+class FrankySimParameters:
+    hostname: str = setting("127.0.0.1", description="the address the simulated robot and "
+                            "gripper servers bind (ports 1337, 1338)")
+    slowdown: float = setting(1.5, minimum=1.0, description="wall seconds per simulated "
+                              "second: slack for the 1 kHz loop on shared cores")
 
 
 class FrankyArm(Node):
     def __init__(self):
         super().__init__("franky_sim")
-        hostname = self.declare_parameter("hostname", "127.0.0.1").value
-        slowdown = self.declare_parameter("slowdown", 1.5).value
-        if not slowdown >= 1.0:
-            raise ValueError(f"parameter slowdown must be >= 1, got {slowdown!r}")
+        p = declare_parameters(self, FrankySimParameters)
+        hostname, slowdown = p.hostname, p.slowdown
         try:
             from franky_sim import SimulationServer
             from franky_sim.mujoco_simulator import MujocoSimulator
