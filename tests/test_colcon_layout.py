@@ -28,7 +28,8 @@ NOT_SHIPPED = {"sculpt_bringup": ["launch/sim_cell.launch.xml"],      # the simu
                "sculpt_sim": ["launch/real_cell.launch.xml", "config/cell.yaml"]}
 
 
-SIM_CELL = {"fake_hardware": "sculpt_sim", "gripper_driver": "sculpt_robot",
+SIM_CELL = {"fake_hardware": "sculpt_sim", "cell_frames": "sculpt_perception",
+            "gripper_driver": "sculpt_robot",
             "cloud_fusion": "sculpt_perception", "policy_server": "sculpt_policy",
             "sculpt_loop": "sculpt_robot"}
 FROM_INSTALL = """import json

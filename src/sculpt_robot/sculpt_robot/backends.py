@@ -57,6 +57,19 @@ class RosHardwareArm:
         pose = HandPose.of(response.pose) if len(response.pose) == 4 else None
         return ArmState(pose, float(response.width) if pose is not None else None)
 
+    def state_async(self, on_state) -> None:
+        """Ask for the state without waiting: ``on_state(ArmState)`` when the answer comes,
+        nothing if it fails (for a periodic publisher that must never block a shutdown)."""
+        if not self.client.service_is_ready():
+            return
+
+        def done(future):
+            r = None if future.exception() else future.result()
+            if r is not None and r.success and len(r.pose) == 4:
+                on_state(ArmState(HandPose.of(r.pose), float(r.width)))
+
+        self.client.call_async(self.srv_type.Request(command="state")).add_done_callback(done)
+
     def move(self, pose: HandPose, speed: float, guarded: bool = False) -> ArmState:
         return self._call("move", pose=[float(v) for v in pose.as_tuple()], speed=float(speed),
                           guarded=bool(guarded))

@@ -80,12 +80,20 @@ class GripperDriver(Node):
                                     width=float(width)))
 
     def _publish_state(self):
-        if self.backend_name == "sim" and self.executor_.busy.locked():
+        if self.stopping.is_set():
+            return
+        arm = self.executor_.arm
+        if hasattr(arm, "state_async"):      # a service call: never waited on, never mid-grasp
+            if not self.executor_.busy.locked():
+                arm.state_async(self._publish_measured)
             return
         try:
-            state = self.executor_.arm.state()
+            state = arm.state()
         except Exception:          # not connected, faulted: diagnostics say so
             return
+        self._publish_measured(state)
+
+    def _publish_measured(self, state):
         if state.pose is None:
             return
         stamp = self.get_clock().now().to_msg()
