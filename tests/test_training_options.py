@@ -486,3 +486,38 @@ def test_resume_keeps_the_conditioning_a_run_was_trained_with(tmp_path):
     with pytest.raises(ValueError, match="trained with policy.first_previous=zeros"):
         resumed_config(pcfg, {**TINY, "first_previous": "home"}, tmp_path)
     assert resumed_config(pcfg, TINY, tmp_path / "new") is pcfg              # nothing saved
+
+
+def test_torchrun_ddp_on_two_gloo_ranks_trains_a_checkpoint_that_serves(tmp_path):
+    """`torchrun --nproc_per_node 2 sculpt-train` on CPU: DDP over gloo, rank 0 logs and saves;
+    the checkpoint loads and predicts."""
+    import socket
+    import subprocess
+    import sys
+    data = tmp_path / "demos"
+    for k, demo in enumerate(toy_demos(n=3)):
+        write_demo(data, "X", demo.split, k, demo.states, demo.actions, goal=demo.goal)
+    config = tmp_path / "tiny.yaml"
+    config.write_text(json.dumps({"policy": TINY, "train": {
+        "batch_size": 4, "lr": 1e-3, "steps": 4, "val_every": 2, "save_every": 100, "seed": 0,
+        "shapes": ["x"]}}))
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    bin_dir = Path(sys.executable).parent
+    out = tmp_path / "ddp"
+    run = subprocess.run(
+        [str(bin_dir / "torchrun"), "--nproc_per_node=2", "--master_addr=127.0.0.1",
+         f"--master_port={port}", str(bin_dir / "sculpt-train"), "--config", str(config),
+         "--data", str(data), "--out", str(out), "--device", "cpu"],
+        capture_output=True, text=True, timeout=300,
+        env={**__import__("os").environ, "OMP_NUM_THREADS": "1"})
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    model, meta = load_checkpoint(out)
+    assert meta["world_size"] == 2 and meta["step"] == 4 and math.isfinite(meta["loss"])
+    rows = (out / "train_log.csv").read_text().splitlines()
+    assert rows[0].startswith("step,") and [r.split(",")[0] for r in rows[1:]] == \
+        ["1", "2", "3", "4"]                                   # one writer, every step once
+    demo = toy_demos(n=1)[0]
+    prediction = make_predictor(str(out)).predict(demo.states[0], demo.goal, None, seed=1)
+    assert np.isfinite(prediction.chunk).all() and prediction.chunk.shape[1] == 6

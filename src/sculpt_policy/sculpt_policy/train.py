@@ -13,9 +13,10 @@ Both also as ``train.pointbert`` / ``train.normalizer`` in the config. ``--init-
 normaliser (the ranges those weights were trained in; the meta's ``normalizer`` says
 ``init_from``); the policy config must match it, and ``--pointbert`` is refused with it.
 
-Multi-GPU: ``torchrun --nproc_per_node=N $(which sculpt-train) ...`` (DDP; rank 0 logs and
-saves). Writes CKPT_DIR/{model.safetensors, config.json, training_state.pt} (EMA weights are
-the ones saved for inference) and CKPT_DIR/train_log.csv (step, loss, val_loss, lr, seconds).
+Several GPUs (or CPU processes): ``torchrun --nproc_per_node=N $(which sculpt-train) ...``
+(DDP, NCCL on GPUs, gloo on CPUs; rank 0 logs and saves). Writes CKPT_DIR/{model.safetensors,
+config.json, training_state.pt} (EMA weights are the ones saved for inference) and
+CKPT_DIR/train_log.csv (step, loss, val_loss, lr, seconds).
 """
 from __future__ import annotations
 
@@ -221,7 +222,8 @@ def train(cfg: dict | Preset, data_dir, out_dir, device="auto", resume=False, pr
     log_path = out_dir / "train_log.csv"
     out_dir.mkdir(parents=True, exist_ok=True)
     new_log = not (resume and log_path.exists())
-    log_file = open(log_path, "w" if new_log else "a", newline="")
+    # one writer: rank 0 logs what every rank's step did (DDP averages the gradients)
+    log_file = open(log_path if rank == 0 else os.devnull, "w" if new_log else "a", newline="")
     log = csv.writer(log_file)
     if new_log:
         log.writerow(["step", "loss", "val_loss", "lr", "seconds"])
@@ -238,10 +240,13 @@ def train(cfg: dict | Preset, data_dir, out_dir, device="auto", resume=False, pr
         save_checkpoint(out_dir, ema.model, meta={
             "step": step, "loss": last_loss, "val_loss": val_loss, "config": preset.raw,
             "data": str(data_dir), "normalizer": start_at.normalizer_kind,
-            "pointbert": pointbert_report, "init_from": start_at.init_from}, training_state={
-            "model": model.state_dict(), "ema": ema.model.state_dict(), "ema_step": ema.step,
-            "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "step": step,
-            "normalizer": normalizer.to_dict()})
+            "pointbert": pointbert_report, "init_from": start_at.init_from,
+            "world_size": torch.distributed.get_world_size() if ranks.distributed else 1},
+            training_state={
+                "model": model.state_dict(), "ema": ema.model.state_dict(),
+                "ema_step": ema.step, "optimizer": opt.state_dict(),
+                "scheduler": sched.state_dict(), "step": step,
+                "normalizer": normalizer.to_dict()})
 
     for s, g, prev, chunk in loader:
         s, g, prev, chunk = s.to(dev), g.to(dev), prev.to(dev), chunk.to(dev)

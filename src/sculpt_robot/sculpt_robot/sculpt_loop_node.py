@@ -19,16 +19,16 @@ from __future__ import annotations
 import threading
 import time
 
-from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
-from std_msgs.msg import Header
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from sculpt_msgs.action import Sculpt
 from sensor_msgs.msg import PointCloud2
-from visualization_msgs.msg import MarkerArray
+from std_msgs.msg import Header
 from tf2_msgs.msg import TFMessage
+from visualization_msgs.msg import MarkerArray
 
 from sculpt_core.cell_config import load_cell
 from sculpt_core.episode import EpisodeMonitor, EpisodeOutcome
