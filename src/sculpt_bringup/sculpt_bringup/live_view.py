@@ -96,8 +96,8 @@ class LiveScene:
             self._counts[f"/{kind}"] = len(grasps)
 
     def camera(self, name: str, base_from_optical: np.ndarray) -> None:
-        """A camera frustum at its optical frame (three.js cameras look along -z: the
-        frustum is drawn in the optical frame, z forward, as viser's frustums are)."""
+        """A camera frustum at its optical frame (viser's frustum looks along its frame's +z,
+        the optical axis)."""
         m = self.cell.camera_model
         with self.lock:
             self.server.scene.add_camera_frustum(

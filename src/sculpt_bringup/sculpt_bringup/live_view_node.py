@@ -57,8 +57,9 @@ class LiveView(Node):
         self.create_subscription(MarkerArray, "/sculpt/executed_grasps",
                                  lambda m: self.scene.grasps("executed", marker_grasps(m)),
                                  LATCHED)
-        self.create_subscription(TFMessage, "/tf_static", self._tf, STATIC_LISTENER_QOS)
-        self.create_subscription(TFMessage, "/tf", self._tf, DYNAMIC_QOS)
+        self.create_subscription(TFMessage, "/tf_static", lambda m: self._tf(m, True),
+                                 STATIC_LISTENER_QOS)
+        self.create_subscription(TFMessage, "/tf", lambda m: self._tf(m, False), DYNAMIC_QOS)
         self.create_subscription(Sculpt.Impl.FeedbackMessage, "/sculpt/sculpt/_action/feedback",
                                  lambda m: self.scene.chamfer(m.feedback.grasp_index,
                                                               m.feedback.chamfer), 10)
@@ -68,11 +69,13 @@ class LiveView(Node):
         arrays = cloud_to_arrays(msg)
         self.scene.clay(arrays.xyz, arrays.rgb)
 
-    def _tf(self, msg):
+    def _tf(self, msg, static: bool):
+        """The cameras move only with the static tree (a recalibration); the fingertips with
+        every /tf."""
         for t in from_tf_message(msg):
             self.edges[t.child] = t
         tree, base = list(self.edges.values()), self.cell.base_frame
-        for cam in self.cell.cameras:
+        for cam in self.cell.cameras if static else ():
             try:
                 self.scene.camera(cam.name, compose(tree, base, cam.frame_id))
             except KeyError:

@@ -19,9 +19,12 @@ class FileWatch:
         self.path = str(path)
         self.version = file_version(self.path)
 
+    def current(self) -> tuple | None:
+        return file_version(self.path)
+
     def changed(self) -> bool:
-        return file_version(self.path) != self.version
+        return self.current() != self.version
 
     def mark(self, version=...) -> None:
         """The current version (or a given one) is the one in use."""
-        self.version = file_version(self.path) if version is ... else version
+        self.version = self.current() if version is ... else version

@@ -20,10 +20,7 @@ import threading
 import time
 from dataclasses import dataclass
 
-import numpy as np
-
-from sculpt_core.goals import load_goal
-from sculpt_core.metrics import chamfer
+from .ros_episodes import sculpt_record
 
 OPERATOR_TOPIC, PROMPT_TOPIC = "/sculpt/eval/operator", "/sculpt/eval/prompt"
 
@@ -139,24 +136,11 @@ class CellEpisodes:
         if not handle.accepted:
             raise RuntimeError("the sculpt loop rejected the goal (another episode running?)")
         res = wait_future(handle.get_result_async(), self.sculpt_timeout, "sculpt").result
-        deadline = time.monotonic() + 10          # the last state is in flight
-        while len(self.states) < res.grasps_executed + 1 and time.monotonic() < deadline:
-            time.sleep(0.05)
-        target = load_goal(goal_name)
-        n = res.grasps_executed
-        episode = list(self.states)[-(n + 1):] if len(self.states) >= n + 1 else None
+        record = sculpt_record(res, self.states, grasps, times, goal_name)
         verdict = self.gate.ask(
             f"Episode {goal_name!r} run {run + 1} ended ({res.message}; CD {res.chamfer:.4f} "
             "m): answer 'keep', or 'void <reason>'", ("keep", "void"), self.operator_timeout)
-        return {"seed": None, "run": run, "via": "cell", "start": None, "grasps": grasps,
-                "start_chamfer": chamfer(episode[0], target) if episode else None,
-                "chamfer_per_grasp": [chamfer(s, target) for s in episode[1:]]
-                if episode else [],
-                "n_grasps": int(n), "failed": not res.success,
-                "stop_reason": res.message if res.success else f"aborted: {res.message}",
-                "inference_time": float(np.mean(times)) if times else 0.0,
-                "final_state": np.round(self.states[-1], 5).tolist() if self.states else [],
-                "chamfer": res.chamfer, "emd": res.emd, "hausdorff": res.hausdorff,
+        return {"seed": None, "run": run, "via": "cell", "start": None, **record,
                 "void": verdict.reason if verdict.kind == "void" else None}
 
     def __exit__(self, *exc):

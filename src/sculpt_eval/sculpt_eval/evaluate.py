@@ -125,21 +125,12 @@ def main(argv=None) -> None:
                 record = run_episode(sim, predictors[spec], goals[shape], 1000 + run,
                                      args.max_grasps, args.observation, args.starts,
                                      args.replan_each_grasp, args.min_grasps)
-            results.setdefault(shape, {}).setdefault(name, []).append(record)
-            tmp = results_path.with_suffix(".tmp")
-            tmp.write_text(json.dumps(results))
-            tmp.replace(results_path)              # resumable: every episode is saved
+            save_record(results, results_path, shape, name, record)
     demos = read_demos(args.data)
-    summary, noise = {}, {}
+    summary = {shape: summary_rows(results, specs, shape, goals[shape], demos, args.runs)
+               for shape in args.shapes}
+    noise = {}
     for shape in args.shapes:
-        rows = {n: summarise(results[shape][n][: args.runs]) for n in specs
-                if results.get(shape, {}).get(n)}
-        shape_demos = [d for d in demos if d.shape == SHAPE_DIRS[shape]]
-        demo_runs = [{**all_metrics(d.states[-1], goals[shape]), "n_grasps": len(d.actions),
-                      "inference_time": 0.0} for d in shape_demos]
-        if demo_runs:
-            rows["demo (expert)"] = summarise(demo_runs)
-        summary[shape] = rows
         sim.reset(0)
         for g in demonstration(shape, sim.cell.stage.centre, sim.cell.stage.top_z, None):
             sim.grasp(g)
@@ -150,21 +141,49 @@ def main(argv=None) -> None:
             sim.rng = np.random.default_rng(draw)
             looks.append(sim.observe(mode=args.observation))
         noise[shape] = all_metrics(*looks)
-    matrix = confusion({s: results.get(s, {}) for s in args.shapes}, goals, args.runs)
-    (args.out / "tables.md").write_text(markdown_tables(summary, noise, matrix))
-    (args.out / "summary.json").write_text(json.dumps(
-        {"summary": summary, "noise": noise, "confusion": matrix}, indent=2))
-    cd_curves_png({s: results.get(s, {}) for s in args.shapes}, args.out / "cd_curves.png",
-                  args.runs)
-    final_shapes_png({s: results.get(s, {}) for s in args.shapes}, goals,
-                     args.out / "final_shapes.png")
+    tables = write_outputs(args, results, summary, noise, goals)
     try:
         tsne_png(model_path(args.tsne), [d for d in demos if d.shape == SHAPE_DIRS["x"]],
                  args.out / "tsne.png")
     except (FileNotFoundError, ValueError) as exc:
         print(f"no t-SNE: {exc}")
-    print(markdown_tables(summary, noise, matrix))
+    print(tables)
     print(f"wrote {args.out}/tables.md, results.json, final_shapes.png, cd_curves.png, tsne.png")
+
+
+def save_record(results: dict, results_path: Path, shape: str, name: str, record: dict) -> None:
+    """Append an episode and save them all at once: an evaluation resumes from any episode."""
+    results.setdefault(shape, {}).setdefault(name, []).append(record)
+    tmp = results_path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(results))
+    tmp.replace(results_path)
+
+
+def summary_rows(results: dict, specs: dict, shape: str, goal, demos, runs: int | None) -> dict:
+    """Each policy's summary (its first ``runs`` records; None: all, void ones included to be
+    counted) and the demonstrations' row, when there are demonstrations of the shape."""
+    rows = {n: summarise(results[shape][n][:runs]) for n in specs
+            if results.get(shape, {}).get(n)}
+    demo_runs = [{**all_metrics(d.states[-1], goal), "n_grasps": len(d.actions),
+                  "inference_time": 0.0} for d in demos if d.shape == SHAPE_DIRS[shape]]
+    if demo_runs:
+        rows["demo (expert)"] = summarise(demo_runs)
+    return rows
+
+
+def write_outputs(args, results: dict, summary: dict, noise: dict, goals: dict) -> str:
+    """tables.md, summary.json (with the noise floor when measured), cd_curves.png and
+    final_shapes.png in ``args.out``; the tables' markdown."""
+    matrix = confusion({s: results.get(s, {}) for s in args.shapes}, goals, args.runs)
+    tables = markdown_tables(summary, noise, matrix)
+    (args.out / "tables.md").write_text(tables)
+    doc = {"summary": summary, **({"noise": noise} if noise else {}), "confusion": matrix}
+    (args.out / "summary.json").write_text(json.dumps(doc, indent=2))
+    cd_curves_png({s: results.get(s, {}) for s in args.shapes}, args.out / "cd_curves.png",
+                  args.runs)
+    final_shapes_png({s: results.get(s, {}) for s in args.shapes}, goals,
+                     args.out / "final_shapes.png")
+    return tables
 
 
 def cell_protocol(args, specs: dict, results: dict, results_path: Path, goals: dict) -> None:
@@ -180,29 +199,11 @@ def cell_protocol(args, specs: dict, results: dict, results_path: Path, goals: d
             for name, served in specs.items():
                 while len(kept(shape, name)) < args.runs:
                     record = cell.run(served, shape, len(kept(shape, name)), args.max_grasps)
-                    results.setdefault(shape, {}).setdefault(name, []).append(record)
-                    tmp = results_path.with_suffix(".tmp")
-                    tmp.write_text(json.dumps(results))
-                    tmp.replace(results_path)
+                    save_record(results, results_path, shape, name, record)
     demos = read_demos(args.data) if args.data else []
-    summary = {}
-    for shape in args.shapes:
-        rows = {n: summarise(results[shape][n]) for n in specs if results.get(shape, {}).get(n)}
-        shape_demos = [d for d in demos if d.shape == SHAPE_DIRS[shape]]
-        if shape_demos:
-            rows["demo (expert)"] = summarise([
-                {**all_metrics(d.states[-1], goals[shape]), "n_grasps": len(d.actions),
-                 "inference_time": 0.0} for d in shape_demos])
-        summary[shape] = rows
-    matrix = confusion({s: results.get(s, {}) for s in args.shapes}, goals, args.runs)
-    (args.out / "tables.md").write_text(markdown_tables(summary, {}, matrix))
-    (args.out / "summary.json").write_text(json.dumps(
-        {"summary": summary, "confusion": matrix}, indent=2))
-    cd_curves_png({s: results.get(s, {}) for s in args.shapes}, args.out / "cd_curves.png",
-                  args.runs)
-    final_shapes_png({s: results.get(s, {}) for s in args.shapes}, goals,
-                     args.out / "final_shapes.png")
-    print(markdown_tables(summary, {}, matrix))
+    summary = {shape: summary_rows(results, specs, shape, goals[shape], demos, None)
+               for shape in args.shapes}
+    print(write_outputs(args, results, summary, {}, goals))
     print(f"wrote {args.out}/tables.md, results.json, final_shapes.png, cd_curves.png")
 
 

@@ -17,6 +17,28 @@ from sculpt_core.metrics import chamfer
 from .sim_graph import SimGraph
 
 
+def sculpt_record(res, states: list, grasps: list, times: list, goal_name: str) -> dict:
+    """The record of a Sculpt episode run through ROS, from its result, the loop's latched
+    states and the feedback's grasps and inference times (the keys of the library episodes).
+    Waits up to 10 s for the last state and feedback, in flight when the result comes."""
+    n = int(res.grasps_executed)
+    deadline = time.monotonic() + 10
+    while (len(states) < n + 1 or len(grasps) < n) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    goal = load_goal(goal_name)
+    # The episode's states: the start and one after each grasp, the newest last (a state of
+    # the previous episode still in flight may precede them).
+    episode = list(states)[-(n + 1):] if len(states) >= n + 1 else None
+    return {"grasps": grasps,
+            "start_chamfer": chamfer(episode[0], goal) if episode else None,
+            "chamfer_per_grasp": [chamfer(s, goal) for s in episode[1:]] if episode else [],
+            "n_grasps": n, "failed": not res.success,
+            "stop_reason": res.message if res.success else f"aborted: {res.message}",
+            "inference_time": float(np.mean(times)) if times else 0.0,
+            "final_state": np.round(states[-1], 5).tolist() if states else [],
+            "chamfer": res.chamfer, "emd": res.emd, "hausdorff": res.hausdorff}
+
+
 class RosEpisodes:
     """with RosEpisodes({server_name: spec}, log_path, clay) as ros: ros.run(...)."""
 
@@ -71,24 +93,8 @@ class RosEpisodes:
         res = self.cell.sculpt(goal_name, max_grasps, policy, on_feedback, timeout)
         if not res.success and not states:
             raise RuntimeError(f"episode failed before any state: {res.message}")
-        deadline = time.monotonic() + 10        # the last state and feedback are in flight
-        while (len(states) < res.grasps_executed + 1 or len(grasps) <
-               res.grasps_executed) and time.monotonic() < deadline:
-            time.sleep(0.05)
-        goal = load_goal(goal_name)
-        # The episode's states: the start and one after each grasp, the newest last (a state
-        # of the previous episode still in flight may precede them).
-        n = res.grasps_executed
-        episode = list(states)[-(n + 1):] if len(states) >= n + 1 else None
-        return {"seed": seed, "start": {"size": None, "yaw": 0.0}, "grasps": grasps,
-                "start_chamfer": chamfer(episode[0], goal) if episode else None,
-                "chamfer_per_grasp": [chamfer(s, goal) for s in episode[1:]] if episode else [],
-                "n_grasps": int(res.grasps_executed),
-                "stop_reason": res.message if res.success else f"aborted: {res.message}",
-                "failed": not res.success, "via": "ros",
-                "inference_time": float(np.mean(times)) if times else 0.0,
-                "final_state": np.round(states[-1], 5).tolist(),
-                "chamfer": res.chamfer, "emd": res.emd, "hausdorff": res.hausdorff}
+        return {"seed": seed, "start": {"size": None, "yaw": 0.0}, "via": "ros",
+                **sculpt_record(res, states, grasps, times, goal_name)}
 
     def __exit__(self, *exc):
         self.cell.close()

@@ -5,7 +5,6 @@ every static transform of a publisher, as tf2_ros' StaticTransformBroadcaster se
 """
 from __future__ import annotations
 
-import numpy as np
 from geometry_msgs.msg import TransformStamped
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from tf2_msgs.msg import TFMessage
@@ -52,7 +51,3 @@ def from_msg(msg: TransformStamped) -> Transform:
 
 def from_tf_message(msg: TFMessage) -> list[Transform]:
     return [from_msg(t) for t in msg.transforms]
-
-
-def same_matrix(a: np.ndarray, b: np.ndarray, atol: float = 1e-6) -> bool:
-    return bool(np.allclose(a, b, atol=atol))

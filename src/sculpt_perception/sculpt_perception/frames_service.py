@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from sculpt_core.cell_config import CellConfigError, load_cell
-from sculpt_core.file_watch import file_version
+from sculpt_core.file_watch import FileWatch
 from sculpt_core.frames import Transform, cell_transforms
 from sculpt_core.paths import config_path
 from sculpt_core.realsense import stream_of
@@ -36,31 +36,28 @@ class FramesService:
     def __init__(self, p: FramesParameters):
         self.p = p
         self.extrinsics_path = str(config_path(p.extrinsics_file)) if p.extrinsics_file else ""
+        self.watch = FileWatch(self.extrinsics_path) if self.extrinsics_path else None
         self.heard: dict[str, Transform] = {}      # the cameras' own /tf_static, by child
-        self._version = None
         self.cell = None
         self.load()
 
     def load(self) -> str:
         """(Re)read the cell and the extrinsics; raises CellConfigError / ValueError naming the
         problem, keeping the previous tree."""
-        version = file_version(self.extrinsics_path) if self.extrinsics_path else None
+        version = self.watch.current() if self.watch else None
         present = version is not None       # not written yet: the cell's, until it appears
         cell = load_cell(self.p.cell_config, self.extrinsics_path if present else "")
-        self._check(cell)
-        self.cell, self._version = cell, version
+        for cam in cell.cameras:            # a frame realsense-ros publishes (or ValueError)
+            stream_of(cam.frame_id, cam.name)
+        self.cell = cell
+        if self.watch:
+            self.watch.mark(version)
         source = self.extrinsics_path if present else f"{self.p.cell_config} (its extrinsics" + \
             (f"; {self.extrinsics_path} not there yet)" if self.extrinsics_path else ")")
         return f"{len(cell.cameras)} camera frames from {source}"
 
-    def _check(self, cell) -> None:
-        """Every camera's frame is one realsense-ros publishes (a chain may still be pending)."""
-        cell_transforms(cell, self.p.arm_id, list(self.heard.values()), pending=[])
-        for cam in cell.cameras:
-            stream_of(cam.frame_id, cam.name)
-
     def changed(self) -> bool:
-        return bool(self.extrinsics_path) and file_version(self.extrinsics_path) != self._version
+        return self.watch is not None and self.watch.changed()
 
     def hear(self, transforms) -> bool:
         """Transforms another publisher put on /tf_static (realsense-ros' camera chains); True
