@@ -45,7 +45,7 @@ def target():
 def target_clouds(cell, target):
     """What each virtual D415 sees of the target on the stage from its TRUE pose: (xyz, rgb)
     per camera, 640x480 in the optical frame, NaN without depth."""
-    rng = np.random.default_rng(11)
+    rng = np.random.default_rng(12)
     scene = [stage_box(cell), *target.render_boxes()]
     return {cam.name: cam.render(scene, rng=rng) for cam in cameras_from_cell(cell)}
 

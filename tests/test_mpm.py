@@ -56,6 +56,29 @@ def test_contact_only_schedule_gives_the_reference_schedules_shape(cell):
     assert chamfer(observe(pa, 0.005, cell), observe(pb, 0.005, cell, seed=1)) < 0.005
 
 
+def test_the_return_mapping_without_svd_is_the_svd_ones(cell):
+    """polar_plasticity: the rotation and the projected F of the SVD's return mapping, on
+    gradients elastic, at yield and past it (deviatoric strain to 4 %), compressed or not."""
+    from scipy.spatial.transform import Rotation
+    rng = np.random.default_rng(3)
+    k = 400
+    rot = Rotation.random(k, random_state=4).as_matrix()
+    dev = rng.normal(size=(k, 3, 3))
+    dev = 0.5 * (dev + dev.transpose(0, 2, 1))
+    dev -= np.trace(dev, axis1=1, axis2=2)[:, None, None] / 3 * np.eye(3)
+    dev *= (rng.uniform(0, 0.04, k) / np.linalg.norm(dev, axis=(1, 2)))[:, None, None]
+    w, v = np.linalg.eigh(dev)
+    stretch = np.einsum("kij,kj,klj->kil", v, np.exp(w), v)
+    F = rot @ stretch * rng.uniform(0.9, 1.1, k)[:, None, None]      # volume +-30 %
+    polar = make_clay("mpm", cell, **COARSE)
+    svd = make_clay("mpm", cell, polar_plasticity=False, **COARSE)
+    (f_polar, r_polar), (f_svd, r_svd) = polar.return_mapping(F), svd.return_mapping(F)
+    assert np.abs(r_polar - r_svd).max() < 2e-5
+    assert np.abs(f_polar - f_svd).max() < 2e-5
+    yielded = np.abs(f_svd - F).max(axis=(1, 2)) > 1e-3
+    assert 0.3 < yielded.mean() < 0.9            # both regimes exercised
+
+
 def test_the_expert_reaches_each_goal_and_x_matches_the_stored_reference(cell):
     """The shipped profile, full size (~1.5 s a grasp): X's canonical plan from the default
     block gives the first MPM's shape after its first grasp (the stored reference, within 1.5x

@@ -173,3 +173,49 @@ def test_icp_refines_a_perturbed_camera(cell, tmp_path):
     path = tmp_path / "extrinsics.yaml"
     save_extrinsics(path, {"cam2": refined})
     np.testing.assert_allclose(load_extrinsics(path)["cam2"], refined, atol=1e-5)
+
+
+def test_virtual_camera_depth_is_a_full_ray_cast_and_z_buffer(cell):
+    """The camera casts only the pixels around a box and z-buffers without sorting; noise-free,
+    its depth equals every ray cast against the floor and the boxes plus the nearest of the
+    splatted clay samples over each pixel (an oracle written out here)."""
+    import dataclasses
+
+    from sculpt_perception.virtual_camera import VirtualCamera, box_surface_samples
+    model = dataclasses.replace(cell.camera_model, noise_at_1m=0.0)
+    c = cell.cameras[0]
+    cam = VirtualCamera(c.name, c.frame_id, c.base_from_camera, model)
+    clay_centre = np.array([*cell.stage.centre, cell.stage.top_z + 0.025])
+    pts, normals = box_surface_samples(clay_centre, [0.08, 0.08, 0.05], spacing=0.002)
+    boxes = [stage_box(cell), Box(clay_centre + [0.05, 0.0, 0.03], np.array([0.01, 0.02, 0.06]),
+                                  0.4, np.array([50, 50, 50], np.float32))]
+    xyz, _ = cam.render(boxes, pts, normals, np.array([0, 200, 0], np.float32),
+                        np.random.default_rng(0))
+
+    depth = np.where(cam.rays_base[:, 2] < 0, -cam.origin[2] / cam.rays_base[:, 2], np.inf)
+    for box in boxes:                                   # slab test on every ray
+        rot = np.array([[np.cos(box.yaw), -np.sin(box.yaw), 0],
+                        [np.sin(box.yaw), np.cos(box.yaw), 0], [0, 0, 1]])
+        o, d = (cam.origin - box.centre) @ rot, cam.rays_base @ rot
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t1, t2 = (-box.half - o) / d, (box.half - o) / d
+        near = np.nanmax(np.minimum(t1, t2), axis=1)
+        far = np.nanmin(np.maximum(t1, t2), axis=1)
+        hit = (near <= far) & (near > 0)
+        depth[hit] = np.minimum(depth[hit], near[hit])
+    p = pts @ cam.camera_from_base[:3, :3].T + cam.camera_from_base[:3, 3]
+    u = np.round(p[:, 0] / p[:, 2] * model.fx + model.cx).astype(int)
+    v = np.round(p[:, 1] / p[:, 2] * model.fy + model.cy).astype(int)
+    for du in (-1, 0, 1):                               # 3x3 splat, nearest wins
+        for dv in (-1, 0, 1):
+            uu, vv = u + du, v + dv
+            ok = (uu >= 0) & (uu < model.width) & (vv >= 0) & (vv < model.height)
+            order = np.argsort(-p[ok, 2])               # farthest first, nearest written last
+            pix = (vv[ok] * model.width + uu[ok])[order]
+            for i, z in zip(pix, p[ok, 2][order]):
+                depth[i] = min(depth[i], z)
+    seen = np.isfinite(xyz[:, 2])
+    assert seen.sum() > 0.9 * len(seen)
+    assert np.abs(xyz[seen, 2] - depth[seen]).max() < 1e-5
+    clay_pixels = np.isclose(xyz[:, 2], depth) & (depth < 0.9 * np.nanmax(xyz[:, 2]))
+    assert clay_pixels.sum() > 1000

@@ -43,23 +43,48 @@ class VirtualCamera:
         rays = np.stack([(u - m.cx) / m.fx, (v - m.cy) / m.fy, np.ones_like(u, float)], -1)
         self.rays_cam = rays.reshape(-1, 3)                       # z-depth 1 per ray
         self.rays_base = self.rays_cam @ base_from_camera[:3, :3].T
+        self.ray_dir = (self.rays_base / np.linalg.norm(self.rays_base, axis=1,
+                                                       keepdims=True)).astype(np.float32)
         self.origin = base_from_camera[:3, 3]
+        self.rays_cam32 = self.rays_cam.astype(np.float32)
+        # The floor is fixed in the camera's view: the image of the floor alone, made once;
+        # every render starts from a copy of it.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (BACKGROUND_Z - self.origin[2]) / self.rays_base[:, 2]
+        floor = t > 0
+        self.floor_depth = np.where(floor, t, np.inf).astype(np.float32)
+        self.floor_normal = np.zeros((len(t), 3), np.float32)
+        self.floor_normal[floor] = (0, 0, 1)
+        self.floor_colour = np.zeros((len(t), 3), np.float32)
+        self.floor_colour[floor] = FLOOR_COLOUR
 
     # --- analytic surfaces: depth (along the optical axis), normal, colour per ray -------
-    def _floor(self, depth, normal, colour):
-        dz = self.rays_base[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = (BACKGROUND_Z - self.origin[2]) / dz
-        hit = (t > 0) & (t < depth)
-        depth[hit] = t[hit]
-        normal[hit] = (0, 0, 1)
-        colour[hit] = FLOOR_COLOUR
+    def _pixels_around(self, corners) -> np.ndarray | None:
+        """Indices of the pixels in the image rectangle that holds the projection of
+        ``corners`` (base frame), one pixel of margin; None when a corner is behind the camera
+        (every pixel may see it)."""
+        m = self.model
+        p = corners @ self.camera_from_base[:3, :3].T + self.camera_from_base[:3, 3]
+        if (p[:, 2] <= m.min_range).any():
+            return None
+        u, v = p[:, 0] / p[:, 2] * m.fx + m.cx, p[:, 1] / p[:, 2] * m.fy + m.cy
+        u0, u1 = max(0, int(np.floor(u.min())) - 1), min(m.width, int(np.ceil(u.max())) + 2)
+        v0, v1 = max(0, int(np.floor(v.min())) - 1), min(m.height, int(np.ceil(v.max())) + 2)
+        if u0 >= u1 or v0 >= v1:
+            return np.zeros(0, np.int64)
+        return (np.arange(v0, v1)[:, None] * m.width + np.arange(u0, u1)).ravel()
 
     def _box(self, box: Box, depth, normal, colour):
         c, s = np.cos(box.yaw), np.sin(box.yaw)
         rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])     # base <- box
+        signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
+        rays = self._pixels_around(box.centre + (signs * box.half) @ rot.T)
+        if rays is None:
+            rays = np.arange(len(self.rays_base))
+        if not len(rays):
+            return
         o = (self.origin - box.centre) @ rot
-        d = self.rays_base @ rot
+        d = self.rays_base[rays] @ rot
         with np.errstate(divide="ignore", invalid="ignore"):
             t1 = (-box.half - o) / d
             t2 = (box.half - o) / d
@@ -67,13 +92,14 @@ class VirtualCamera:
         tmax = np.maximum(t1, t2)
         t_near = np.nanmax(tmin, axis=1)
         t_far = np.nanmin(tmax, axis=1)
-        hit = (t_near <= t_far) & (t_near > 0) & (t_near < depth)
-        if not hit.any():
+        inside = (t_near <= t_far) & (t_near > 0) & (t_near < depth[rays])
+        if not inside.any():
             return
-        axis = np.nanargmax(tmin[hit], axis=1)
-        local_n = np.zeros((hit.sum(), 3))
-        local_n[np.arange(len(axis)), axis] = -np.sign(d[hit][np.arange(len(axis)), axis])
-        depth[hit] = t_near[hit]
+        hit = rays[inside]
+        axis = np.nanargmax(tmin[inside], axis=1)
+        local_n = np.zeros((len(hit), 3))
+        local_n[np.arange(len(axis)), axis] = -np.sign(d[inside][np.arange(len(axis)), axis])
+        depth[hit] = t_near[inside]
         normal[hit] = local_n @ rot.T
         colour[hit] = box.colour
 
@@ -83,23 +109,19 @@ class VirtualCamera:
         p = points @ self.camera_from_base[:3, :3].T + self.camera_from_base[:3, 3]
         front = p[:, 2] > m.min_range
         p, nb = p[front], normals[front]
-        u = np.round(p[:, 0] / p[:, 2] * m.fx + m.cx).astype(np.int64)
-        v = np.round(p[:, 1] / p[:, 2] * m.fy + m.cy).astype(np.int64)
-        z = p[:, 2]
-        us = (u[:, None] + np.array([-1, 0, 1, -1, 0, 1, -1, 0, 1])).ravel()
-        vs = (v[:, None] + np.array([-1, -1, -1, 0, 0, 0, 1, 1, 1])).ravel()
-        zs = np.repeat(z, 9)
-        src = np.repeat(np.arange(len(z)), 9)
+        u = np.round(p[:, 0] / p[:, 2] * m.fx + m.cx).astype(np.int32)
+        v = np.round(p[:, 1] / p[:, 2] * m.fy + m.cy).astype(np.int32)
+        z = p[:, 2].astype(np.float32)
+        us = u[:, None] + np.array([-1, 0, 1, -1, 0, 1, -1, 0, 1], np.int32)
+        vs = v[:, None] + np.array([-1, -1, -1, 0, 0, 0, 1, 1, 1], np.int32)
         ok = (us >= 0) & (us < m.width) & (vs >= 0) & (vs < m.height)
-        pix = vs[ok] * m.width + us[ok]
-        zs, src = zs[ok], src[ok]
-        order = np.lexsort((zs, pix))
-        pix, zs, src = pix[order], zs[order], src[order]
-        first = np.ones(len(pix), bool)
-        first[1:] = pix[1:] != pix[:-1]
-        pix, zs, src = pix[first], zs[first], src[first]
-        nearer = zs < depth[pix]
-        pix, zs, src = pix[nearer], zs[nearer], src[nearer]
+        pix = (vs * m.width + us)[ok]
+        zs = np.broadcast_to(z[:, None], ok.shape)[ok]
+        src = np.broadcast_to(np.arange(len(z), dtype=np.int32)[:, None], ok.shape)[ok]
+        nearest = depth.copy()
+        np.minimum.at(nearest, pix, zs)       # the z-buffer (no sort)
+        won = zs == nearest[pix]              # each covered pixel's nearest sample(s)
+        pix, zs, src = pix[won], zs[won], src[won]
         depth[pix] = zs
         normal[pix] = nb[src]
         colour[pix] = point_colour
@@ -110,25 +132,24 @@ class VirtualCamera:
         m = self.model
         rng = rng or np.random.default_rng()
         n = m.width * m.height
-        depth = np.full(n, np.inf)
-        normal = np.zeros((n, 3))
-        colour = np.zeros((n, 3), np.float32)
-        self._floor(depth, normal, colour)
+        depth = self.floor_depth.copy()
+        normal = self.floor_normal.copy()
+        colour = self.floor_colour.copy()
         for box in boxes:
             self._box(box, depth, normal, colour)
         if clay_points is not None and len(clay_points):
             self._splat(clay_points, clay_normals, clay_colour, depth, normal, colour)
         valid = np.isfinite(depth) & (depth > m.min_range) & (depth < m.max_range)
         # Grazing angles: no depth where the surface turns away from the ray.
-        ray_dir = self.rays_base / np.linalg.norm(self.rays_base, axis=1, keepdims=True)
-        cos_incidence = -(ray_dir * normal).sum(axis=1)
+        cos_incidence = -np.einsum("ij,ij->i", self.ray_dir, normal)
         valid &= cos_incidence > np.cos(np.radians(m.grazing_dropout_deg))
-        noisy = depth + rng.normal(0, 1, n) * m.noise_at_1m * depth ** 2
-        xyz = (self.rays_cam * noisy[:, None]).astype(np.float32)
+        noise = rng.standard_normal(n, dtype=np.float32)
+        noisy = depth + noise * m.noise_at_1m * depth ** 2
+        xyz = self.rays_cam32 * noisy[:, None]
         xyz[~valid] = np.nan
-        shade = 0.75 + 0.25 * np.clip(cos_incidence, 0, 1)
-        rgb = np.clip(colour * shade[:, None] + rng.normal(0, 4, (n, 3)), 0, 255)
-        rgb = rgb.astype(np.uint8)
+        shade = (0.75 + 0.25 * np.clip(cos_incidence, 0, 1)).astype(np.float32)
+        rgb = colour * shade[:, None] + 4 * rng.standard_normal((n, 3), dtype=np.float32)
+        rgb = np.clip(rgb, 0, 255, out=rgb).astype(np.uint8)
         rgb[~valid] = 0
         return xyz, rgb
 

@@ -2,13 +2,15 @@
 Chamfer distance to the reference result after each grasp.
 
     sculpt-bench-clay [--profile fast] [--set NAME=VALUE ...] [--grasps 8]
+                      [--against NAME=VALUE ...]   # also run these overrides: the ratio
     sculpt-bench-clay --write-reference      # rerun the reference profile and store it
 
 The reference (``reference/mpm_x.npz``, in this package) holds the particles of the
 ``reference`` profile (the first MPM's schedule, 13-22 s a grasp) after each grasp of the
 plan. Shapes are compared through the ground-truth observation (the particles' surface,
 2048 points, farthest-point sampled); the noise floor printed beside it is two such samplings
-of the reference's own surface.
+of the reference's own surface. Last, the four virtual cameras on the final shape: a render
+and an observation (render + fusion), seconds each.
 """
 from __future__ import annotations
 
@@ -77,7 +79,7 @@ def run(profile: str, options: dict, grasps: int, reference: Path | None) -> dic
         print(json.dumps({k: (round(v, 5) if isinstance(v, float) else v)
                           for k, v in row.items()}), flush=True)
     return {"profile": profile, "options": options, "particles": clay.n, "rows": rows,
-            "states": states, "spacing": clay.cfg.spacing}
+            "states": states, "spacing": clay.cfg.spacing, "clay": clay}
 
 
 def main(argv=None) -> None:
@@ -88,30 +90,72 @@ def main(argv=None) -> None:
     parser.add_argument("--grasps", type=int, default=8)
     parser.add_argument("--reference", type=Path, default=REFERENCE)
     parser.add_argument("--write-reference", action="store_true")
+    parser.add_argument("--against", action="append", default=[], metavar="NAME=VALUE",
+                        help="run the same plan again with these overrides, after the first, "
+                             "and print the ratio of their seconds a grasp "
+                             "(e.g. polar_plasticity=false: the SVD return mapping)")
     parser.add_argument("--json", type=Path, help="write the figures here")
     args = parser.parse_args(argv)
-    options = {}
-    for item in args.set:              # values as YAML reads them, as sculpt-train's --set
-        name, sep, value = item.partition("=")
-        if not sep:
-            parser.error(f"--set {item!r} is not NAME=VALUE")
-        options[name] = yaml.safe_load(value)
+
+    def overrides(items):
+        options = {}
+        for item in items:             # values as YAML reads them, as sculpt-train's --set
+            name, sep, value = item.partition("=")
+            if not sep:
+                parser.error(f"{item!r} is not NAME=VALUE")
+            options[name] = yaml.safe_load(value)
+        return options
+
+    options = overrides(args.set)
     if args.write_reference:
         result = run("reference", options, args.grasps, None)
         save_reference(args.reference, result["states"], load_cell(), result["spacing"])
         print(f"wrote {args.reference}")
         return
-    result = run(args.profile, options, args.grasps, args.reference)
+    runs = [run(args.profile, options, args.grasps, args.reference)]
+    if args.against:
+        runs.append(run(args.profile, {**options, **overrides(args.against)}, args.grasps,
+                        args.reference))
+    for result in runs:
+        print(summary_line(args.profile, result))
+    if len(runs) == 2:
+        a, b = (np.mean([r["seconds"] for r in res["rows"]]) for res in runs)
+        print(f"seconds a grasp, {runs[0]['options'] or args.profile} / "
+              f"{runs[1]['options']}: {a / b:.2f}")
+    cameras = camera_seconds(runs[0]["clay"])
+    print(f"four cameras: render {cameras['render']:.3f} s, observation (render + fusion) "
+          f"{cameras['observe']:.3f} s")
+    if args.json:
+        summary = [{k: v for k, v in r.items() if k not in ("states", "clay")} for r in runs]
+        args.json.write_text(json.dumps({"runs": summary, "cameras": cameras}, indent=2))
+
+
+def summary_line(profile: str, result: dict) -> str:
     rows = result["rows"]
     seconds = np.array([r["seconds"] for r in rows])
     cd = np.array([r["cd_to_reference"] for r in rows])
     floor = np.array([r["noise_floor"] for r in rows])
-    print(f"{args.profile} {options or ''}: {result['particles']} particles, "
-          f"{seconds.mean():.2f} s per grasp (max {seconds.max():.2f}); CD to reference "
-          f"final {cd[-1]:.4f}, max over grasps {cd.max():.4f}; noise floor {floor.mean():.4f}")
-    if args.json:
-        summary = {k: v for k, v in result.items() if k != "states"}
-        args.json.write_text(json.dumps(summary, indent=2))
+    return (f"{profile} {result['options'] or ''}: {result['particles']} particles, "
+            f"{seconds.mean():.2f} s per grasp (max {seconds.max():.2f}); CD to reference "
+            f"final {cd[-1]:.4f}, max over grasps {cd.max():.4f}; noise floor {floor.mean():.4f}")
+
+
+def camera_seconds(clay, repeats: int = 5) -> dict:
+    """Median seconds of the four virtual cameras' render and of an observation, on the
+    clay's shape with the fingers drawn beside it."""
+    from .simulated_cell import SimulatedCell
+    cell = clay.cell
+    sim = SimulatedCell(cell, clay=clay)
+    fingers = ([*cell.stage.centre, cell.stage.top_z + 0.02, 0.5], cell.gripper.max_opening)
+    times = {"render": [], "observe": []}
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        sim.render(fingers)
+        t1 = time.perf_counter()
+        sim.observe("cameras")
+        times["render"].append(t1 - t0)
+        times["observe"].append(time.perf_counter() - t1)
+    return {k: float(np.median(v)) for k, v in times.items()}
 
 
 if __name__ == "__main__":

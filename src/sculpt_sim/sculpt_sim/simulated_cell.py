@@ -12,9 +12,10 @@ from .clay import DEFAULT_BACKEND, make_clay
 
 class SimulatedCell:
     def __init__(self, cell: CellConfig | None = None, backend: str = DEFAULT_BACKEND,
-                 seed: int = 0, **clay_options):
+                 seed: int = 0, clay=None, **clay_options):
+        """``clay``: a clay simulator already made (its cell's), instead of a new one."""
         self.cell = cell or load_cell()
-        self.clay = make_clay(backend, self.cell, seed=seed, **clay_options)
+        self.clay = clay or make_clay(backend, self.cell, seed=seed, **clay_options)
         self.cameras = cameras_from_cell(self.cell)
         self.stage = stage_box(self.cell)
         self.clay_colour = np.array(self.cell.clay.colour, np.float32)
@@ -48,7 +49,7 @@ class SimulatedCell:
         """The clay cloud the policy sees (fusion.downsample.points points).
 
         ``cameras``: render the four virtual D415s and run the perception pipeline, exactly as
-        on the real cell (~0.7 s). ``truth``: the simulator's surface sampled as perception
+        on the real cell (~0.3 s). ``truth``: the simulator's surface sampled as perception
         samples (surface + base plane, farthest points; ~0.05 s).
         """
         if mode == "truth":

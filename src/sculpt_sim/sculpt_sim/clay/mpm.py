@@ -15,8 +15,15 @@ along the closing axis, so a descending, opening or retreating finger exerts not
 rest; a squeeze starts with the fingers at the grasp z and at the gap where they first touch
 (``contact_only``), holds, releases, settles for a few substeps and then zeroes the velocities
 of the sub-millimetre elastic ringing (``quench``). The scatter (P2G) runs serially after a
-parallel loop that does the SVD and the return mapping, so it needs no atomics
-(``serial_scatter``). ``profile="reference"`` is the full schedule (descend, close, hold,
+parallel loop that does the return mapping, so it needs no atomics (``serial_scatter``).
+
+The return mapping needs no SVD (``polar_plasticity``): von Mises keeps the elastic F's
+deviatoric Hencky strain under yield_stress / 2 mu (1.2 %), so F is a rotation times a nearly
+uniform stretch. The rotation comes from two Newton steps of the polar decomposition, the
+strain from the series of log(I + E) to E^3 on the stretch, the projected stretch from the
+series of exp; mathematically the SVD's return mapping (log S = V log(sig) V^T). A particle
+strained past ``svd_strain`` (one hit hard within a substep) or inverted takes the SVD.
+The SVD was 3.4 of 4.2 ms of a substep's particle loop. ``profile="reference"`` is the full schedule (descend, close, hold,
 open, retreat, settle), the yardstick ``sculpt-bench-clay`` compares against; what each option
 costs and changes is in docs/eval/levers.md ("The MPM clay's schedule").
 """
@@ -55,6 +62,8 @@ class MpmConfig:
     quench: bool = True            # end the settle at rest (v = C = 0): real clay does not ring
     contact_only: bool = True      # skip the free-space phases (see the module doc)
     serial_scatter: bool = True    # P2G without atomics
+    polar_plasticity: bool = True  # rotation and Hencky strain without an SVD (module doc)
+    svd_strain: float = 0.05       # deviatoric strain above which a particle takes the SVD
     block_margin: float = 0.02     # m: blocks up to this much larger than the cell's fit
 
     def __post_init__(self):
@@ -69,7 +78,7 @@ class MpmConfig:
 # phases (open, retreat) plus a fixed 500-substep settle are ~1000 substeps after the hold.
 PROFILES = {
     "reference": dict(contact_only=False, serial_scatter=False, settle_steps=500,
-                      hold_steps=250, quench=False),
+                      hold_steps=250, quench=False, polar_plasticity=False),
     "fast": dict(),
 }
 
@@ -141,6 +150,70 @@ class MpmClay:
         def weights(fx_):
             return [0.5 * (1.5 - fx_) ** 2, 0.75 - (fx_ - 1) ** 2, 0.5 * (fx_ - 0.5) ** 2]
 
+        polar, svd_strain = cfg.polar_plasticity, cfg.svd_strain
+
+        @ti.func
+        def polar_return(p):
+            """The return mapping of F[p] without an SVD (module doc): (needs SVD, R)."""
+            eye = ti.Matrix.identity(ti.f32, 3)
+            f = F[p]
+            J = f.determinant()
+            svd = J <= 1e-6
+            R = eye
+            if not svd:
+                scale = ti.pow(J, 1.0 / 3.0)
+                R = f / scale
+                for _ in ti.static(range(2)):        # Newton: R <- (R + R^-T) / 2
+                    R = 0.5 * (R + R.inverse().transpose())
+                S = R.transpose() @ f
+                E = 0.5 * (S + S.transpose()) / scale - eye
+                E2 = E @ E
+                log_S = E - 0.5 * E2 + (E2 @ E) / 3.0   # log(S / scale)
+                dev = log_S - log_S.trace() / 3.0 * eye
+                norm = dev.norm() + 1e-8
+                if norm > svd_strain:
+                    svd = True
+                else:
+                    dg = norm - yield_stress / (2 * mu)
+                    if dg > 0:                        # von Mises return mapping
+                        A_ = log_S - dg / norm * dev
+                        A2 = A_ @ A_
+                        F[p] = scale * R @ (eye + A_ + 0.5 * A2 + (A2 @ A_) / 6.0)
+            return svd, R
+
+        @ti.func
+        def svd_return(p):
+            """The return mapping of F[p] on its SVD (PlasticineLab's); the rotation R."""
+            U, sig, V = ti.svd(F[p])
+            eps = ti.Vector([ti.log(ti.max(sig[i, i], 1e-4)) for i in ti.static(range(3))])
+            eps_hat = eps - eps.sum() / 3
+            norm = eps_hat.norm() + 1e-8
+            dg = norm - yield_stress / (2 * mu)
+            if dg > 0:                                # von Mises return mapping
+                eps -= dg / norm * eps_hat
+                sig = ti.Matrix([[ti.exp(eps[0]), 0, 0], [0, ti.exp(eps[1]), 0],
+                                 [0, 0, ti.exp(eps[2])]])
+                F[p] = U @ sig @ V.transpose()
+            return U @ V.transpose()
+
+        @ti.func
+        def return_mapping(p):
+            """F[p] projected onto the yield surface; its rotation (fixed-corotated's R)."""
+            R = ti.Matrix.identity(ti.f32, 3)
+            svd = True
+            if ti.static(polar):
+                svd, R = polar_return(p)
+            if svd:
+                R = svd_return(p)
+            return R
+
+        @ti.kernel
+        def project(n: ti.i32):
+            """The return mapping alone, for every particle; R into A (tests compare the two
+            mappings with it)."""
+            for p in range(n):
+                A[p] = return_mapping(p)
+
         @ti.kernel
         def substep(n: ti.i32, p_vol: ti.f32, fx: ti.f32, fy: ti.f32, fz: ti.f32, c: ti.f32,
                     s: ti.f32, gap: ti.f32, thick: ti.f32, pad: ti.f32, pad_h: ti.f32,
@@ -149,20 +222,10 @@ class MpmClay:
             for I in ti.grouped(grid_m):
                 grid_v[I] = ti.Vector.zero(ti.f32, 3)
                 grid_m[I] = 0.0
-            for p in range(n):                       # parallel: SVD and return mapping
+            for p in range(n):                       # parallel: return mapping, stress
                 F[p] = (ti.Matrix.identity(ti.f32, 3) + dt * C[p]) @ F[p]
-                U, sig, V = ti.svd(F[p])
-                eps = ti.Vector([ti.log(ti.max(sig[i, i], 1e-4)) for i in ti.static(range(3))])
-                eps_hat = eps - eps.sum() / 3
-                norm = eps_hat.norm() + 1e-8
-                dg = norm - yield_stress / (2 * mu)
-                if dg > 0:                            # von Mises return mapping
-                    eps -= dg / norm * eps_hat
-                    sig = ti.Matrix([[ti.exp(eps[0]), 0, 0], [0, ti.exp(eps[1]), 0],
-                                     [0, 0, ti.exp(eps[2])]])
-                    F[p] = U @ sig @ V.transpose()
+                R = return_mapping(p)
                 J = F[p].determinant()
-                R = U @ V.transpose()
                 stress = 2 * mu * (F[p] - R) @ F[p].transpose() + \
                     ti.Matrix.identity(ti.f32, 3) * la * J * (J - 1)
                 A[p] = (-dt * p_vol * 4 * inv_dx * inv_dx) * stress + p_mass * C[p]
@@ -244,6 +307,7 @@ class MpmClay:
                 C[p] = ti.Matrix.zero(ti.f32, 3, 3)
 
         self._substep_kernel, self._volume = substep, volume
+        self._project = project
         self._quench = quench
 
     def _substep(self, *finger):
@@ -338,6 +402,19 @@ class MpmClay:
         steps["settle"] = settled
         total = sum(steps.values())
         return {"substeps": total, "phases": steps, "volume_ratio": self.volume / self.volume0}
+
+    def return_mapping(self, F) -> tuple[np.ndarray, np.ndarray]:
+        """The return mapping applied to deformation gradients ``F`` (k, 3, 3): the projected
+        F and its rotation. It overwrites the particles' state: a probe for a clay of its own."""
+        F = np.asarray(F, np.float32)
+        k = len(F)
+        if k > self.capacity:
+            raise ValueError(f"{k} matrices; this clay holds {self.capacity}")
+        pad = np.tile(np.eye(3, dtype=np.float32), (self.capacity - k, 1, 1))
+        self.F.from_numpy(np.concatenate([F, pad]))
+        self._project(k)
+        self._surface_cache = None
+        return self.F.to_numpy()[:k], self.A.to_numpy()[:k]
 
     def _first_contact_gap(self, fx, fy, fz, c, s, gap_open, gap_closed, pad, pad_h) -> float:
         """The half-gap at which closing fingers first reach clay (grid support included)."""
