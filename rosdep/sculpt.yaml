@@ -66,3 +66,10 @@ python3-selenium-pip:
   ubuntu:
     pip:
       packages: [selenium]
+python3-ray-pip:
+  ubuntu:
+    pip:
+      packages: [ray]
+  debian:
+    pip:
+      packages: [ray]

@@ -309,8 +309,9 @@ def test_generated_demos_read_in_the_authors_convention_give_the_expert_grasps(t
     from sculpt_sim.expert import demonstration
     from sculpt_sim.simulated_cell import SimulatedCell
     # The file convention, not the clay, is under test: the smoke-test clay keeps it quick.
+    from sculpt_sim.expert import SHAPES
     generate(tmp_path, per_shape=1, shapes=["x"], observation="truth", seed=0, clay="voxel")
-    rng = np.random.default_rng(0)                                  # what generate() drew
+    rng = np.random.default_rng([0, SHAPES.index("x"), 0])          # what generate() drew
     sim = SimulatedCell(seed=0, backend="voxel")
     sim.reset(int(rng.integers(1 << 31)), jitter=0.002)
     expert = demonstration("x", sim.cell.stage.centre, sim.cell.stage.top_z, rng)
@@ -323,6 +324,19 @@ def test_generated_demos_read_in_the_authors_convention_give_the_expert_grasps(t
         assert same_grasp_yaw(got[3], want[3])
         # The file itself in their convention: the closing axis at rz + 90 deg.
         assert same_grasp_yaw(math.radians(rz_on_disk(traj, j)) + math.pi / 2, want[3])
+
+
+def test_demonstrations_over_two_workers_are_one_workers(tmp_path):
+    """sculpt-gen-demos --workers 2 (Ray) writes the files one worker writes, byte for byte."""
+    from sculpt_sim.demo_generator import generate
+    for workers in (1, 2):
+        generate(tmp_path / str(workers), per_shape=2, shapes=["x", "cone"], observation="truth",
+                 seed=3, clay="voxel", workers=workers)
+    one = sorted(p.relative_to(tmp_path / "1") for p in (tmp_path / "1").rglob("*.npy"))
+    two = sorted(p.relative_to(tmp_path / "2") for p in (tmp_path / "2").rglob("*.npy"))
+    assert one == two and len(one) > 10
+    for rel in one:
+        assert (tmp_path / "1" / rel).read_bytes() == (tmp_path / "2" / rel).read_bytes(), rel
 
 
 def test_bench_from_bags_conversion_of_ten_episodes(tmp_path, capsys):

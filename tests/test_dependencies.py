@@ -41,6 +41,7 @@ IMPORT_TO_DEPENDENCY = {
     "franky_sim": "python3-franky-sim-pip",
     "viser": "python3-viser-pip",
     "selenium": "python3-selenium-pip",
+    "ray": "python3-ray-pip",
     **{name: name for name in (
         "rclpy", "ament_index_python", "builtin_interfaces", "rcl_interfaces", "sensor_msgs",
         "std_srvs", "geometry_msgs", "diagnostic_msgs", "visualization_msgs", "tf2_msgs",

@@ -91,6 +91,7 @@ def test_each_baseline_returns_valid_grasps_for_a_real_state(tiny_setup, tmp_pat
     assert len(vinn.keys) == 2 * 4 * (360 // 15)
     p = vinn.predict(state, goal)
     assert p.done or (len(p.grasps) == 1 and valid(p.grasps))
+
     act = build_policy(config_from_dict(TINY_ACT), NORM)
     s, chunk = torch.rand(3, 128, 3) * 0.05 + 0.1, torch.rand(3, 4, 6) * 2 - 1
     loss = act(s, s, torch.zeros(3, 6), chunk)
@@ -141,6 +142,43 @@ def test_small_evaluation_run_writes_tables_and_figures(tiny_setup, tmp_path):
     assert (tmp_path / "scaling.png").stat().st_size > 1000
     with pytest.raises(SystemExit):    # a policy the run does not hold: named in the error
         scaling_main(["--point", f"10={out}:nope", "--out", str(tmp_path / "s.md")])
+
+
+def test_workers_give_the_same_records_and_merge_resumes(tiny_setup, tmp_path):
+    """Two Ray workers run the episodes one process runs, record for record; an evaluation
+    resumed with another's results merged runs only what neither holds."""
+    root, ckpt = tiny_setup
+    common = ["--data", str(root / "data"), "--shapes", "x", "--max-grasps", "2",
+              "--observation", "truth", "--tsne", str(ckpt), "--clay", "voxel",
+              "--policy", f"tiny={ckpt}", "--policy", "heuristic=heuristic:radial",
+              "--policy", f"vinn=vinn:{ckpt}:{root / 'data'}"]
+
+    def records(out):
+        saved = json.loads((out / "results.json").read_text())["x"]
+        return {name: [{k: v for k, v in r.items() if k != "inference_time"} for r in recs]
+                for name, recs in saved.items()}
+
+    evaluate_main(common + ["--out", str(tmp_path / "one"), "--runs", "3"])
+    evaluate_main(common + ["--out", str(tmp_path / "two"), "--runs", "3", "--workers", "2"])
+    one = records(tmp_path / "one")
+    assert [r["seed"] for r in one["tiny"]] == [1000, 1001, 1002]
+    assert records(tmp_path / "two") == one
+    assert len({json.dumps(r["grasps"]) for r in one["tiny"]}) > 1    # seeds matter
+    # Another machine ran runs 0-1; this one merges them and runs run 2 only.
+    evaluate_main(common + ["--out", str(tmp_path / "part"), "--runs", "2"])
+    resumed = tmp_path / "resumed"
+    resumed.mkdir()
+    (resumed / "results.json").write_text(json.dumps(
+        {"x": {n: [r for r in recs if r["seed"] == 1002]
+               for n, recs in json.loads((tmp_path / "one" / "results.json").read_text())[
+                   "x"].items()}}))
+    evaluate_main(common + ["--out", str(resumed), "--runs", "3",
+                            "--merge", str(tmp_path / "part")])
+    saved = {p: json.loads((p / "results.json").read_text())["x"]
+             for p in (resumed, tmp_path / "part", tmp_path / "one")}
+    for name in ("tiny", "heuristic", "vinn"):   # the very records (inference times too)
+        assert saved[resumed][name] == saved[tmp_path / "part"][name] + \
+            saved[tmp_path / "one"][name][2:]
 
 
 def test_overshoot_confusion_and_varied_starts():

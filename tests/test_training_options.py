@@ -521,3 +521,54 @@ def test_torchrun_ddp_on_two_gloo_ranks_trains_a_checkpoint_that_serves(tmp_path
     demo = toy_demos(n=1)[0]
     prediction = make_predictor(str(out)).predict(demo.states[0], demo.goal, None, seed=1)
     assert np.isfinite(prediction.chunk).all() and prediction.chunk.shape[1] == 6
+
+
+def test_distilled_consistency_net_answers_in_one_pass_and_keeps_its_teacher(tmp_path):
+    """sculpt-distill: the checkpoint it writes samples with the consistency net by default
+    (its passes = its steps, none of the noise net), ``?steps=1&consensus=1`` is one network
+    pass, ``?sampler=ddpm`` still runs the teacher, whose weights are kept as they were."""
+    from sculpt_policy.distill import distill
+    teacher = tiny.tiny_checkpoint(tmp_path / "teacher", config=TINY)
+    for k, demo in enumerate(tiny.toy_demos(n_demos=3)):
+        write_demo(tmp_path / "data", "X", "Train", k, demo.states, demo.actions, demo.goal)
+    out = tmp_path / "distilled"
+    summary = distill(teacher, tmp_path / "data", out, steps=12, batch=8, skip=5, t_max=15,
+                      sampler_steps=2, consensus=4, draws=2, pairs_count=32, teacher_steps=4,
+                      progress=False)
+    assert math.isfinite(summary["final_loss"]) and summary["observations"] == 3 * 3 * 2
+    assert len((out / "distill_log.csv").read_text().splitlines()) == 1 + 12
+
+    def passes(spec):
+        predictor = make_predictor(spec)
+        calls = {"consistency": 0, "noise": 0}
+        nets = {"consistency": predictor.policy.consistency_net,
+                "noise": predictor.policy.noise_net}
+        hooks = [net.register_forward_hook(
+            lambda *_, key=key: calls.__setitem__(key, calls[key] + 1))
+            for key, net in nets.items() if net is not None]
+        state = np.random.default_rng(1).normal(0, 0.01, (300, 3)) + [0.63, 0.0, 0.13]
+        chunk = predictor.predict(state, state, None, seed=3).chunk
+        for hook in hooks:
+            hook.remove()
+        assert np.isfinite(chunk).all()
+        return predictor, calls
+
+    default, calls = passes(str(out))
+    assert default.sampler_name == "consistency-2" and default.consensus == 4
+    assert calls == {"consistency": 2, "noise": 0}
+    assert passes(f"{out}?steps=1&consensus=1")[1] == {"consistency": 1, "noise": 0}
+    assert passes(f"{out}?sampler=ddpm")[1] == {"consistency": 0, "noise": 20}
+    # A checkpoint without a consistency net: steps=1 is one DDIM pass (also from DDPM).
+    assert passes(f"{teacher}?steps=1&consensus=1")[1] == {"consistency": 0, "noise": 1}
+    ddpm = tiny.tiny_checkpoint(tmp_path / "ddpm", config={**TINY, "sampler": "ddpm"})
+    assert passes(f"{ddpm}?steps=1&consensus=1")[1] == {"consistency": 0, "noise": 1}
+    with pytest.raises(ValueError, match="distilled consistency net"):
+        make_predictor(f"{teacher}?sampler=consistency")
+    kept, _ = load_checkpoint(teacher)
+    distilled, meta = load_checkpoint(out)
+    for key, value in kept.noise_net.state_dict().items():
+        assert torch.equal(distilled.noise_net.state_dict()[key], value), key
+    assert meta["distill"]["teacher"] == str(teacher)
+    with pytest.raises(ValueError, match="DDIM-5 starts at t=16, not t_max=15"):
+        distill(teacher, tmp_path / "data", tmp_path / "bad", steps=1, batch=8, skip=5,
+                t_max=15, teacher_steps=5, pairs_count=8, progress=False)

@@ -29,6 +29,7 @@ setup(
         "console_scripts": [
             "policy_server = sculpt_policy.server_node:main",
             "sculpt-train = sculpt_policy.train:main",
+            "sculpt-distill = sculpt_policy.distill:main",
             "sculpt-bench-policy = sculpt_policy.bench:main",
             "sculpt-load-policy = sculpt_policy.load_test:main",
             "sculpt-probe-policy = sculpt_policy.probe:main",

@@ -27,6 +27,7 @@
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-taichi-pip</exec_depend>
   <exec_depend>python3-franky-sim-pip</exec_depend>
+  <exec_depend>python3-ray-pip</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -3,6 +3,7 @@
     sculpt-eval --data DATA --out out/eval [--shapes x line cone] [--runs 5]
         [--policy NAME=SPEC ...] [--max-grasps 15] [--observation cameras|truth] [--ros]
         [--clay mpm|voxel] [--starts default|varied] [--replan-each-grasp] [--min-grasps K]
+        [--workers N] [--ray-address HOST:PORT] [--merge OTHER_OUT ...]
     sculpt-eval --cell --out out/cell_eval --policy NAME=SERVED_NAME ... [--data DATA]
         [--operator-timeout S]     # the paper's protocol on a running cell (cell_protocol.py)
 
@@ -14,14 +15,17 @@ same loop the ROS node runs), or with ``--ros`` through the whole ROS graph (sim
 cameras -> cloud_fusion -> policy_server -> gripper_driver, sculpt_loop's action; slower).
 Without --policy: the five policies of the paper's tables (DEFAULT_POLICIES). The demonstrations themselves are scored
 as the "demo" row, and the noise floor (two samplings of one surface) is reported.
-Outputs in --out: results.json (every run; the command resumes from it), tables.md,
+Episodes run on ``--workers`` Ray workers (sculpt_sim.fanout; each episode seeded by its run
+and its policy on one torch thread, so any worker gives the same record), saved as each ends. Outputs in --out: results.json
+(every run, in seed order; the command resumes from it, and ``--merge`` adds other machines'),
+tables.md,
 final_shapes.png (final clouds per policy next to the goal), tsne.png (encoder embeddings
 of demonstration states coloured by state index, the paper's Fig. 4).
 """
 from __future__ import annotations
 
 import argparse
-import contextlib
+import functools
 import json
 from pathlib import Path
 
@@ -33,9 +37,10 @@ from sculpt_core.demo_files import SHAPE_DIRS, read_demos
 from sculpt_core.goals import load_goal
 from sculpt_core.metrics import all_metrics
 from sculpt_core.paths import model_path
-from sculpt_policy.registry import make_predictor
+from sculpt_policy.registry import make_predictor, set_torch_threads
 from sculpt_sim.clay import BACKENDS, DEFAULT_BACKEND
 from sculpt_sim.expert import demonstration
+from sculpt_sim.fanout import run_jobs
 from sculpt_sim.simulated_cell import SimulatedCell
 
 from .aggregate import confusion, summarise
@@ -81,11 +86,24 @@ def main(argv=None) -> None:
         " --policy names are the policies its policy_server serves"))
     parser.add_argument("--operator-timeout", type=float, default=3600.0,
                         help="--cell: seconds to wait for an operator answer")
+    parser.add_argument("--workers", type=int, default=1, help=(
+        "episodes in parallel, each worker its own simulated cell on one core (Ray; one "
+        "machine unless --ray-address); the same seeds give the same records"))
+    parser.add_argument("--ray-address", help="a running Ray cluster's address (e.g. "
+                        "head:6379): --workers actors spread over its machines")
+    parser.add_argument("--merge", type=Path, nargs="+", default=[], metavar="OUT_DIR",
+                        help="first add the episodes of these evaluations' results.json "
+                             "(other machines' --out) that --out lacks; then run what is "
+                             "still missing")
     args = parser.parse_args(argv)
     if args.data is None and not args.cell:
         parser.error("--data is required (but with --cell)")
     if args.cell and not args.policy:
         parser.error("--cell needs --policy NAME=SERVED_NAME (the names policy_server serves)")
+    if args.workers < 1:
+        parser.error("--workers must be >= 1")
+    if (args.ros or args.cell) and (args.workers > 1 or args.ray_address):
+        parser.error("--workers and --ray-address run library episodes (not --ros or --cell)")
     if args.ros and (args.starts != "default" or args.replan_each_grasp or args.min_grasps):
         parser.error("--starts varied, --replan-each-grasp and --min-grasps need the library "
                      "episodes (the ROS graph takes them from sculpt_loop's parameters)")
@@ -102,30 +120,32 @@ def main(argv=None) -> None:
     goals = {s: load_goal(s) for s in args.shapes}
     if args.cell:
         return cell_protocol(args, specs, results, results_path, goals)
-    sim = SimulatedCell(seed=0, backend=args.clay)
+    for source in args.merge:
+        merge_results(results, json.loads((source / "results.json").read_text()), wanted,
+                      source)
     jobs = [(s, n, r) for s in args.shapes for n in specs for r in range(args.runs)]
-    todo = [j for j in jobs if len(results.get(j[0], {}).get(j[1], [])) <= j[2]]
+    todo = [j for j in jobs if episode_seed(j[2]) not in saved_seeds(results, j[0], j[1])]
     resolved = {(s, n): resolve_spec(specs[n], s, args.data) for s, n, _ in todo}
+
+    def save(job, record):
+        save_record(results, results_path, job[0], job[1], record)
+
     if args.ros:
         from .ros_episodes import RosEpisodes
         server_names = {spec: f"p{i}" for i, spec in enumerate(sorted(set(resolved.values())))}
-        runner = RosEpisodes({v: k for k, v in server_names.items()}, args.out / "cell.log",
-                             args.clay)
+        with RosEpisodes({v: k for k, v in server_names.items()}, args.out / "cell.log",
+                         args.clay) as ros:
+            for shape, name, run in tqdm(todo, desc="episodes", unit="episode"):
+                save((shape, name), ros.run(server_names[resolved[(shape, name)]], shape,
+                                            episode_seed(run), args.max_grasps))
     else:
-        runner = contextlib.nullcontext()
-    predictors = {}
-    with runner as ros:
-        for shape, name, run in tqdm(todo, desc="episodes", unit="episode"):
-            spec = resolved[(shape, name)]
-            if ros is not None:
-                record = ros.run(server_names[spec], shape, 1000 + run, args.max_grasps)
-            else:
-                if spec not in predictors:
-                    predictors[spec] = make_predictor(spec)
-                record = run_episode(sim, predictors[spec], goals[shape], 1000 + run,
-                                     args.max_grasps, args.observation, args.starts,
-                                     args.replan_each_grasp, args.min_grasps)
-            save_record(results, results_path, shape, name, record)
+        worker = functools.partial(EpisodeWorker, resolved, args.clay, args.observation,
+                                   args.starts, args.replan_each_grasp, args.min_grasps,
+                                   args.max_grasps)
+        run_jobs(todo, worker, args.workers, args.ray_address, save, "episodes", "episode")
+    if args.merge:
+        save_results(results, results_path)
+    sim = SimulatedCell(seed=0, backend=args.clay)
     demos = read_demos(args.data)
     summary = {shape: summary_rows(results, specs, shape, goals[shape], demos, args.runs)
                for shape in args.shapes}
@@ -151,12 +171,77 @@ def main(argv=None) -> None:
     print(f"wrote {args.out}/tables.md, results.json, final_shapes.png, cd_curves.png, tsne.png")
 
 
-def save_record(results: dict, results_path: Path, shape: str, name: str, record: dict) -> None:
-    """Append an episode and save them all at once: an evaluation resumes from any episode."""
-    results.setdefault(shape, {}).setdefault(name, []).append(record)
+def episode_seed(run: int) -> int:
+    """The seed of a policy's run-th episode on a shape (its start block, camera noise and
+    sampler seeds derive from it)."""
+    return 1000 + run
+
+
+class EpisodeWorker:
+    """Runs (shape, policy name, run) jobs in its own simulated cell, each policy loaded once
+    (``resolved``: the spec of each (shape, name)). A worker of sculpt_sim.fanout."""
+
+    def __init__(self, resolved: dict, clay: str, observation: str, starts: str,
+                 replan_each_grasp: bool, min_grasps: int, max_grasps: int):
+        set_torch_threads(1)          # as every Ray worker: the same records for any --workers
+        self.resolved = resolved
+        self.sim = SimulatedCell(seed=0, backend=clay)
+        self.options = (max_grasps, observation, starts, replan_each_grasp, min_grasps)
+        self.predictors, self.goals = {}, {}
+
+    def __call__(self, job) -> dict:
+        shape, name, run = job
+        spec = self.resolved[(shape, name)]
+        if spec not in self.predictors:
+            self.predictors[spec] = make_predictor(spec)
+        if shape not in self.goals:
+            self.goals[shape] = load_goal(shape)
+        return run_episode(self.sim, self.predictors[spec], self.goals[shape],
+                           episode_seed(run), *self.options)
+
+
+def saved_seeds(results: dict, shape: str, name: str) -> set:
+    return {r.get("seed") for r in results.get(shape, {}).get(name, [])}
+
+
+def add_record(results: dict, shape: str, name: str, record: dict) -> None:
+    """A record into its policy's list, which stays in seed order (records of a running cell,
+    seedless, in the order they came)."""
+    records = results.setdefault(shape, {}).setdefault(name, [])
+    records.append(record)
+    if record.get("seed") is not None:
+        records.sort(key=lambda r: (r.get("seed") is None, r.get("seed") or 0))
+
+
+def save_results(results: dict, results_path: Path) -> None:
     tmp = results_path.with_suffix(".tmp")
     tmp.write_text(json.dumps(results))
     tmp.replace(results_path)
+
+
+def save_record(results: dict, results_path: Path, shape: str, name: str, record: dict) -> None:
+    """Add an episode and save them all at once: an evaluation resumes from any episode."""
+    add_record(results, shape, name, record)
+    save_results(results, results_path)
+
+
+def merge_results(results: dict, other: dict, wanted: dict, source) -> int:
+    """The episodes of ``other`` (another worker's or machine's results.json) that
+    ``results`` lacks (by shape, policy and seed); the number added. Episodes of other
+    settings are refused, as resuming refuses them."""
+    saved = settings_mismatch(other, wanted)
+    if saved is not None:
+        raise SystemExit(f"sculpt-eval: {source} holds episodes run with {saved}, not "
+                         f"{wanted}: not merged")
+    added = 0
+    for shape, policies in other.items():
+        for name, records in policies.items():
+            for record in records:
+                if record.get("seed") is None or \
+                        record["seed"] not in saved_seeds(results, shape, name):
+                    add_record(results, shape, name, record)
+                    added += 1
+    return added
 
 
 def summary_rows(results: dict, specs: dict, shape: str, goal, demos, runs: int | None) -> dict:

@@ -6,7 +6,9 @@
   default (DDPM-100, consensus=8: 8 chunks in one batch), one sample and DDIM-10, paper at
   its DDIM-8, and in the same run the reference path (paper preset, 100 DDPM steps, fp32);
   the ratio paper-DDIM vs reference;
-- the same through the ROS service from a client process (compact);
+- through the ROS service from a client process, the server on one torch thread: compact's
+  default beside DDPM-100 x 8, DDIM-8 x 8 and its single pass (``?steps=1&consensus=1``), as
+  ratios;
 - training throughput (samples/s) of both presets on this CPU.
 Weights: models/compact if present, else random (timing does not depend on them).
 """
@@ -79,9 +81,11 @@ def train_throughput(preset: str, batch: int, steps: int = 3) -> float:
     return batch / float(np.median(times)), float(np.median(times))
 
 
-def service_latency(checkpoint: Path, runs: int) -> tuple[list[float], list[float]]:
-    """policy_server in its own process, called from this one: the round trips and the
-    server's own inference times (the response's inference_time), in seconds."""
+def service_latency(served: dict[str, str], runs: int, threads: int = 1
+                    ) -> dict[str, tuple[list[float], list[float]]]:
+    """policy_server in its own process (``torch_threads`` = threads) serving ``served``
+    (name -> spec), called from this one, the policies in turn: per name, the round trips and
+    the server's own inference times (the response's inference_time), in seconds."""
     import rclpy
     from sculpt_msgs.srv import PredictGrasps
 
@@ -92,11 +96,12 @@ def service_latency(checkpoint: Path, runs: int) -> tuple[list[float], list[floa
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_LOG_DIR": tempfile.mkdtemp(),
            "FASTRTPS_DEFAULT_PROFILES_FILE": str(config_dir() / "fastdds_large_data.xml")}
     os.environ.update(ros)            # this process is the client: same discovery settings
-    env = dict(os.environ, OMP_NUM_THREADS="2")
+    env = dict(os.environ, OMP_NUM_THREADS=str(threads))
     exe = Path(sys.executable).parent / "policy_server"
-    server = subprocess.Popen([str(exe), "--ros-args", "-p", f"policies:=['bench={checkpoint}']",
-                               "-p", "torch_threads:=2"], env=env, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL)
+    policies = "[" + ",".join(f"'{name}={spec}'" for name, spec in served.items()) + "]"
+    server = subprocess.Popen([str(exe), "--ros-args", "-p", f"policies:={policies}",
+                               "-p", f"torch_threads:={threads}"], env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         rclpy.init(domain_id=int(env["ROS_DOMAIN_ID"]))
         node = rclpy.create_node("bench_client")
@@ -108,23 +113,46 @@ def service_latency(checkpoint: Path, runs: int) -> tuple[list[float], list[floa
         frame = load_cell().base_frame
         req.state = arrays_to_cloud(state, frame, 1)
         req.goal = arrays_to_cloud(goal, frame, 1)
-        times, inference = [], []
-        for i in range(runs + 1):
-            req.seed = i + 1
-            t0 = time.perf_counter()
-            fut = client.call_async(req)
-            while not fut.done():
-                rclpy.spin_once(node, timeout_sec=0.01)
-            assert fut.result().success, fut.result().message
-            if i:
-                times.append(time.perf_counter() - t0)
-                inference.append(fut.result().inference_time)
+        figures = {}
+        for name in served:
+            req.policy = name
+            times, inference = [], []
+            for i in range(runs + 1):
+                req.seed = i + 1
+                t0 = time.perf_counter()
+                fut = client.call_async(req)
+                while not fut.done():
+                    rclpy.spin_once(node, timeout_sec=0.001)
+                assert fut.result().success, fut.result().message
+                if i:                 # the first call of each warms it up
+                    times.append(time.perf_counter() - t0)
+                    inference.append(fut.result().inference_time)
+            figures[name] = (times, inference)
         node.destroy_node()
         rclpy.try_shutdown()
-        return times, inference
+        return figures
     finally:
         server.terminate()
         server.wait(30)
+
+
+def service_comparison(checkpoint: Path, runs: int) -> None:
+    """The checkpoint's default beside DDPM-100 x 8 (the paper's sampler with consensus), DDIM-8
+    x 8 and its single pass (``steps=1&consensus=1``), through the service on one torch
+    thread."""
+    served = {"default": str(checkpoint),
+              "ddpm-100 x8": f"{checkpoint}?sampler=ddpm&consensus=8",
+              # the few-step DDIM nearest the default's closed-loop CD (levers.md)
+              "ddim-8 x8": f"{checkpoint}?sampler=ddim&steps=8&consensus=8",
+              "single pass": f"{checkpoint}?steps=1&consensus=1"}
+    figures = service_latency(served, runs, threads=1)
+    single = np.median(figures["single pass"][0])
+    name = CheckpointPredictor(checkpoint).sampling
+    for key, (times, inside) in figures.items():
+        label = f"default ({name.name} x{name.consensus})" if key == "default" else key
+        print(f"{checkpoint.name} via /sculpt/predict_grasps, 1 torch thread, {label:28s}: "
+              f"{stats(times)}; {np.median(times) / single:5.1f}x the single pass; in the "
+              f"server {np.median(inside) * 1e3:.1f} ms")
 
 
 def sampler_quality(checkpoint: Path, data: Path, step_counts=(4, 6, 8, 10, 16, 20),
@@ -177,11 +205,8 @@ def main(argv=None) -> None:
     print(f"torch {torch.__version__}, {args.threads} threads; compact weights: {compact_ckpt}")
     c = time_predictor(compact, args.runs)
     print(f"compact  {compact.sampler_name.upper():8s} fp32: {stats(c)} (its default)")
-    if compact.sampler_name != "ddim-10":
-        fast = time_predictor(compact.with_sampling(sampler="ddim", steps=10), args.runs)
-        print(f"compact  DDIM-10  fp32: {stats(fast)}")
     if compact.consensus > 1:      # the shipped default: K chunks in one batch
-        one = time_predictor(CheckpointPredictor(compact_ckpt, consensus=1), args.runs)
+        one = time_predictor(compact.with_sampling(consensus=1), args.runs)
         print(f"compact  {compact.sampler_name.upper():8s} one sample (consensus=1): "
               f"{stats(one)}; the default consensus={compact.consensus} costs "
               f"{np.median(c) / np.median(one):.1f}x one sample (p50)")
@@ -191,9 +216,7 @@ def main(argv=None) -> None:
     print(f"reference paper DDPM-100 fp32: {stats(r)}")
     print(f"paper DDIM vs reference DDPM-100: {np.median(r) / np.median(p):.1f}x faster (p50)")
     if not args.no_service:
-        s, inside = service_latency(compact_ckpt, args.runs)
-        print(f"compact through /sculpt/predict_grasps from a client process: {stats(s)}; "
-              f"of which the model in the server: {stats(inside)}")
+        service_comparison(compact_ckpt, args.runs)
     if not args.no_train:
         for preset, batch in (("compact", 64), ("paper", 8)):
             sps, step = train_throughput(preset, batch)

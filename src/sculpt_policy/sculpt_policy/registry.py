@@ -1,10 +1,14 @@
 """Policies by spec, for policy_server and sculpt-eval.
 
   <checkpoint dir>        the diffusion policy or ACT (a directory written by sculpt-train)
-  <checkpoint dir>?sampler=ddpm|ddim&steps=K
+  <checkpoint dir>?sampler=ddpm|ddim|consistency&steps=K
                           a diffusion checkpoint with another sampler than its config.json's:
                           ddpm (all train steps, as the paper; steps, if given, must equal
-                          them) or ddim with K steps (1 <= K <= train steps)
+                          them), ddim with K steps (1 <= K <= train steps) or, in a checkpoint
+                          of sculpt-distill, its consistency net in K passes
+  <checkpoint dir>?steps=K
+                          K passes of the default sampler; on a DDPM default, K DDIM steps
+                          (steps=1&consensus=1: one network pass of any checkpoint)
   <checkpoint dir>?consensus=K
                           K chunks sampled in one batch, the densest one executed
                           (checkpoint_predictor.py; default: config.json's
@@ -69,3 +73,10 @@ def make_predictor(spec: str, device: str = "cpu", cell: CellConfig | None = Non
     if not (path / "config.json").is_file():
         raise ValueError(f"policy {spec!r}: no checkpoint at {path} (and not a baseline name)")
     return CheckpointPredictor(path, device=device, **options)
+
+
+def set_torch_threads(threads: int) -> None:
+    """The threads torch computes policies with in this process. Its results depend on them
+    (two threads and one gave other diffusion episodes on one seed): evaluations fix one."""
+    import torch
+    torch.set_num_threads(threads)

@@ -123,7 +123,8 @@ def main(argv=None) -> None:
         print(f"seconds a grasp, {runs[0]['options'] or args.profile} / "
               f"{runs[1]['options']}: {a / b:.2f}")
     cameras = camera_seconds(runs[0]["clay"])
-    print(f"four cameras: render {cameras['render']:.3f} s, observation (render + fusion) "
+    print(f"four cameras: render {cameras['render']:.3f} s ({cameras['render_with_fingers']:.3f}"
+          f" s with the fingers drawn), observation (render + fusion) "
           f"{cameras['observe']:.3f} s")
     if args.json:
         summary = [{k: v for k, v in r.items() if k not in ("states", "clay")} for r in runs]
@@ -141,20 +142,21 @@ def summary_line(profile: str, result: dict) -> str:
 
 
 def camera_seconds(clay, repeats: int = 5) -> dict:
-    """Median seconds of the four virtual cameras' render and of an observation, on the
-    clay's shape with the fingers drawn beside it."""
+    """Median seconds, on the clay's shape, of the four virtual cameras' render (as the loop
+    observes: fingers away), of one with the fingers drawn beside the clay (during a grasp),
+    and of an observation (render + fusion)."""
     from .simulated_cell import SimulatedCell
     cell = clay.cell
     sim = SimulatedCell(cell, clay=clay)
     fingers = ([*cell.stage.centre, cell.stage.top_z + 0.02, 0.5], cell.gripper.max_opening)
-    times = {"render": [], "observe": []}
+    steps = {"render": sim.render, "render_with_fingers": lambda: sim.render(fingers),
+             "observe": lambda: sim.observe("cameras")}
+    times = {k: [] for k in steps}
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        sim.render(fingers)
-        t1 = time.perf_counter()
-        sim.observe("cameras")
-        times["render"].append(t1 - t0)
-        times["observe"].append(time.perf_counter() - t1)
+        for key, step in steps.items():
+            t0 = time.perf_counter()
+            step()
+            times[key].append(time.perf_counter() - t0)
     return {k: float(np.median(v)) for k, v in times.items()}
 
 

@@ -1,7 +1,8 @@
 """Generate scripted demonstrations (and the goals) in the SculptDiff dataset layout.
 
     sculpt-gen-demos OUT_DIR [--per-shape 10] [--shapes x line cone] [--observation cameras]
-                     [--clay mpm|voxel] [--seed S] [--first-index K]
+                     [--clay mpm|voxel] [--seed S] [--first-index K] [--workers N]
+                     [--ray-address HOST:PORT]
     sculpt-gen-demos --make-goals [OUT_DIR]   # rewrite config/goals/{x,line,cone}.npy (or
                                               # write them to OUT_DIR)
 
@@ -12,11 +13,14 @@ demonstrations from the default block, seen through the virtual cameras and fusi
 
 The files mean what the authors' mean (sculpt_core.demo_files: rz is the hand's rotation,
 the goal is in each trajectory), so their loader reads them too. A larger dataset grows in
-batches: ``--seed 1 --first-index 10`` adds Trajectory10.. to a ``--seed 0`` dataset.
+batches: ``--seed 1 --first-index 10`` adds Trajectory10.. to a ``--seed 0`` dataset. Each
+demonstration is drawn from (seed, shape, index) alone, so ``--workers N`` (Ray) writes the
+files one worker writes.
 """
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import time
 from pathlib import Path
@@ -31,6 +35,7 @@ from sculpt_core.metrics import all_metrics
 
 from .clay import BACKENDS, DEFAULT_BACKEND
 from .expert import SHAPES, demonstration
+from .fanout import run_jobs
 from .simulated_cell import SimulatedCell
 
 
@@ -95,37 +100,62 @@ def render_goals(path: Path, stage_top: float) -> None:
     render_strip([load_goal(s) for s in SHAPES], path, list(SHAPES), base_z=stage_top)
 
 
+class DemoWorker:
+    """Runs (shape, index) jobs in its own simulated cell: the expert's demonstration drawn from
+    (seed, shape, index) alone, so any worker, in any order, draws the same one. A worker of
+    sculpt_sim.fanout; the files are written by the caller."""
+
+    def __init__(self, seed: int, observation: str, clay: str, fixed_order: bool):
+        self.seed, self.observation, self.fixed_order = seed, observation, fixed_order
+        self.sim = SimulatedCell(seed=seed, backend=clay)
+
+    def __call__(self, job) -> dict:
+        shape, index = job
+        rng = np.random.default_rng([self.seed, SHAPES.index(shape), index])
+        self.sim.reset(int(rng.integers(1 << 31)), jitter=0.002)
+        grasps = demonstration(shape, self.sim.cell.stage.centre, self.sim.cell.stage.top_z,
+                               rng, fixed_order=self.fixed_order)
+        states, times = run_demonstration(self.sim, grasps, self.observation)
+        return {"states": states, "grasps": grasps, "times": times}
+
+
 def generate(out: Path, per_shape: int, shapes, observation: str, seed: int,
              test_fraction: float = 0.2, clay: str = DEFAULT_BACKEND,
              render: Path | None = None, fixed_order: bool = False,
-             first_index: int = 0) -> dict:
+             first_index: int = 0, workers: int = 1, ray_address: str | None = None) -> dict:
     """``per_shape`` demonstrations of each shape, the last ``test_fraction`` of them in Test.
     They are numbered from ``first_index``: batches drawn with other seeds can be added to one
-    dataset (Trajectory10.. beside 0..9), each batch split 80/20 on its own."""
-    rng = np.random.default_rng(seed)
-    sim = SimulatedCell(seed=seed, backend=clay)
-    report = {}
+    dataset (Trajectory10.. beside 0..9), each batch split 80/20 on its own. ``workers`` /
+    ``ray_address``: over Ray (sculpt_sim.fanout), the same files as one worker."""
     n_test = max(1, int(round(per_shape * test_fraction))) if per_shape > 1 else 0
+    goals = {shape: load_goal(shape) for shape in shapes}
+    finals = {shape: [] for shape in shapes}
+    times = {shape: [] for shape in shapes}
+    stage_top = load_cell().stage.top_z
+
+    def write(job, demo):
+        shape, index = job
+        k = index - first_index
+        split = "Test" if k >= per_shape - n_test else "Train"
+        write_demo(out, SHAPE_DIRS[shape], split, index, demo["states"], demo["grasps"],
+                   goals[shape])
+        if render is not None and k == 0:
+            render.mkdir(parents=True, exist_ok=True)
+            render_demo(render / f"expert_{shape}.png", demo["states"], demo["grasps"],
+                        goals[shape], stage_top)
+        finals[shape].append(all_metrics(demo["states"][-1], goals[shape]))
+        times[shape] += demo["times"]
+
+    jobs = [(shape, first_index + k) for shape in shapes for k in range(per_shape)]
+    run_jobs(jobs, functools.partial(DemoWorker, seed, observation, clay, fixed_order),
+             workers, ray_address, write, "demonstrations", "demo")
+    report = {}
     for shape in shapes:
-        goal = load_goal(shape)
-        name = SHAPE_DIRS[shape]
-        finals, times = [], []
-        for k in tqdm(range(per_shape), desc=f"{shape} demos", unit="demo"):
-            sim.reset(int(rng.integers(1 << 31)), jitter=0.002)
-            grasps = demonstration(shape, sim.cell.stage.centre, sim.cell.stage.top_z, rng,
-                                   fixed_order=fixed_order)
-            states, t = run_demonstration(sim, grasps, observation)
-            split = "Test" if k >= per_shape - n_test else "Train"
-            write_demo(out, name, split, first_index + k, states, grasps, goal)
-            if render is not None and k == 0:
-                render.mkdir(parents=True, exist_ok=True)
-                render_demo(render / f"expert_{shape}.png", states, grasps, goal,
-                            sim.cell.stage.top_z)
-            finals.append(all_metrics(states[-1], goal))
-            times += t
-        report[shape] = {m: [float(np.mean([f[m] for f in finals])),
-                             float(np.std([f[m] for f in finals]))] for m in finals[0]}
-        report[shape]["grasp_time_s"] = [float(np.mean(times)), float(np.max(times))]
+        report[shape] = {m: [float(np.mean([f[m] for f in finals[shape]])),
+                             float(np.std([f[m] for f in finals[shape]]))]
+                         for m in finals[shape][0]}
+        report[shape]["grasp_time_s"] = [float(np.mean(times[shape])),
+                                         float(np.max(times[shape]))]
     return report
 
 
@@ -146,6 +176,10 @@ def main(argv=None) -> None:
                         help="every demonstration in the canonical stage order (jitter only)")
     parser.add_argument("--make-goals", action="store_true")
     parser.add_argument("--goal-candidates", type=int, default=6)
+    parser.add_argument("--workers", type=int, default=1,
+                        help="demonstrations in parallel (Ray, one core each; the same files)")
+    parser.add_argument("--ray-address", help="a running Ray cluster's address: --workers "
+                        "actors spread over its machines")
     parser.add_argument("--render", type=Path, metavar="DIR",
                         help="PNGs with height maps: goals.png (--make-goals), or the first "
                              "demonstration of each shape, expert_<shape>.png")
@@ -160,7 +194,8 @@ def main(argv=None) -> None:
         parser.error("OUT_DIR is required unless --make-goals")
     report = generate(args.out, args.per_shape, args.shapes, args.observation, args.seed,
                       clay=args.clay, render=args.render, fixed_order=args.fixed_order,
-                      first_index=args.first_index)
+                      first_index=args.first_index, workers=args.workers,
+                      ray_address=args.ray_address)
     name = f"expert_report_{args.first_index}.json" if args.first_index else "expert_report.json"
     (args.out / name).write_text(json.dumps(report, indent=2))
     for shape, r in report.items():

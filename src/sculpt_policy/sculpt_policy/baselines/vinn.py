@@ -50,17 +50,19 @@ class VINNPolicy:
                     actions.append(acts[j] if j < len(acts) else np.full(5, np.nan))
         for i in range(0, len(pairs), batch):
             chunk = pairs[i:i + batch]
-            keys.append(self._embed([s for s, _ in chunk], [g for _, g in chunk]))
+            keys.append(self._embed([s for s, _ in chunk], [g for _, g in chunk], self.rng))
         self.keys = np.concatenate(keys)
         self.actions = np.array(actions)      # NaN rows: "stop"
 
-    def _embed(self, states, goals) -> np.ndarray:
-        zs, zg = embed_clouds(self.policy, states, goals, self.rng)
+    def _embed(self, states, goals, rng) -> np.ndarray:
+        zs, zg = embed_clouds(self.policy, states, goals, rng)
         return np.concatenate([zs, zg], -1)
 
     def predict(self, state, goal, previous=None, seed: int = 0) -> Prediction:
+        """The query's clouds are resampled with ``seed`` (0: unseeded), as the diffusion
+        policy's: a seeded episode gets the same answers in any process."""
         t0 = time.perf_counter()
-        q = self._embed([state], [goal])[0]
+        q = self._embed([state], [goal], np.random.default_rng(seed if seed else None))[0]
         d = np.linalg.norm(self.keys - q, axis=1)
         idx = np.argsort(d)[: self.k]
         w = np.exp(-(d[idx] - d[idx].min()) / self.temperature)

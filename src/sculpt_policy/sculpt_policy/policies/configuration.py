@@ -61,7 +61,7 @@ class PolicyConfig:
         """The inference options with a spec's overrides, validated against this model
         (PolicyConfigError naming ``where``). A kind that decodes one chunk deterministically
         takes none."""
-        if sampler is not None or steps is not None:
+        if sampler is not None or steps not in (None, 1):      # steps=1: its one pass
             raise PolicyConfigError(f"{where}: the {self.kind} policy has no sampler "
                                     "(sampler/steps apply to diffusion checkpoints)")
         if consensus is not None:

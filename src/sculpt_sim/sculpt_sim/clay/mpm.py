@@ -28,6 +28,7 @@ open, retreat, settle), the yardstick ``sculpt-bench-clay`` compares against; wh
 costs and changes is in docs/eval/levers.md ("The MPM clay's schedule").
 """
 
+import os
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -41,8 +42,10 @@ def _ti():
     global _TAICHI_READY
     import taichi as ti
     if not _TAICHI_READY:
-        ti.init(arch=ti.cpu, cpu_max_num_threads=2, default_fp=ti.f32, log_level=ti.ERROR,
-                offline_cache=True)
+        # SCULPT_MPM_THREADS: a Ray worker's one thread (sculpt_sim.fanout)
+        threads = int(os.environ.get("SCULPT_MPM_THREADS") or 2)
+        ti.init(arch=ti.cpu, cpu_max_num_threads=threads, default_fp=ti.f32,
+                log_level=ti.ERROR, offline_cache=True)
         _TAICHI_READY = True
     return ti
 

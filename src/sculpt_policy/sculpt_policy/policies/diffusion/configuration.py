@@ -1,5 +1,6 @@
 """The diffusion policy's configuration: the shared parts (policies/configuration.py), the
-conditional U-Net and the denoising schedule and sampler."""
+conditional U-Net and the denoising schedule and sampler (and the consistency net distilled
+from it, sculpt_policy.distill)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -9,7 +10,7 @@ from sculpt_core.schema import IntList, setting
 from ..configuration import (PolicyConfig, PolicyConfigError, Sampling, _check_consensus,
                              _check_pick)
 
-SAMPLERS = ("ddpm", "ddim")
+SAMPLERS = ("ddpm", "ddim", "consistency")
 
 
 @dataclass(frozen=True)
@@ -23,9 +24,14 @@ class DiffusionConfig(PolicyConfig):
     step_embed_dim: int = setting(256, minimum=2, description="diffusion-step embedding")
     train_steps: int = setting(100, minimum=1, description="DDPM training steps (squared "
                                "cosine schedule, epsilon prediction)")
-    sampler: str = setting("ddim", choices=SAMPLERS, description="inference sampler: ddpm "
-                           "(all train steps, the paper's) or ddim (inference_steps)")
-    inference_steps: int = setting(8, minimum=1, description="ddim steps")
+    sampler: str = setting("ddim", choices=SAMPLERS, description=(
+        "inference sampler: ddpm (all train steps, the paper's), ddim (inference_steps) or "
+        "consistency (inference_steps passes of the distilled consistency net)"))
+    inference_steps: int = setting(8, minimum=1, description="ddim or consistency steps")
+    consistency: bool = setting(False, description=(
+        "the checkpoint holds a consistency net distilled from its noise net (sculpt-distill)"))
+    consistency_t_max: int = setting(95, minimum=1, description=(
+        "the diffusion step a consistency sample starts from (pure noise stands for it)"))
     consensus: int = setting(1, minimum=1, description=(
         "chunks sampled per prediction in one batch, the one in the densest mode executed "
         "(1: the paper's one sample)"))
@@ -34,6 +40,12 @@ class DiffusionConfig(PolicyConfig):
         if self.inference_steps > self.train_steps:
             raise PolicyConfigError(f"{key}.inference_steps: at most train_steps "
                                     f"({self.train_steps}), got {self.inference_steps}")
+        if self.consistency and self.consistency_t_max >= self.train_steps:
+            raise PolicyConfigError(f"{key}.consistency_t_max: below train_steps "
+                                    f"({self.train_steps}), got {self.consistency_t_max}")
+        if self.sampler == "consistency" and not self.consistency:
+            raise PolicyConfigError(f"{key}.sampler: consistency needs a distilled "
+                                    "consistency net (consistency: true, sculpt-distill)")
 
     def sampling(self, sampler: str | None = None, steps: int | None = None,
                  consensus: int | None = None, pick: str = "densest",
@@ -41,7 +53,13 @@ class DiffusionConfig(PolicyConfig):
         if sampler is not None and sampler not in SAMPLERS:
             raise PolicyConfigError(f"{where}: sampler must be one of {SAMPLERS}, got "
                                     f"{sampler!r}")
+        if sampler == "consistency" and not self.consistency:
+            raise PolicyConfigError(f"{where}: sampler=consistency needs a checkpoint with a "
+                                    "distilled consistency net (sculpt-distill)")
         effective = sampler or self.sampler
+        if sampler is None and effective == "ddpm" and steps is not None \
+                and steps != self.train_steps:
+            effective = "ddim"      # steps=K on a DDPM checkpoint: K DDIM steps (1: one pass)
         if steps is not None:
             if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
                 raise PolicyConfigError(f"{where}: steps must be a whole number >= 1, got "
@@ -49,9 +67,9 @@ class DiffusionConfig(PolicyConfig):
             if effective == "ddpm" and steps != self.train_steps:
                 raise PolicyConfigError(f"{where}: ddpm runs all {self.train_steps} train "
                                         f"steps; steps={steps} needs sampler=ddim")
-            if effective == "ddim" and steps > self.train_steps:
-                raise PolicyConfigError(f"{where}: ddim steps={steps} exceeds the model's "
-                                        f"{self.train_steps} train steps")
+            if effective in ("ddim", "consistency") and steps > self.train_steps:
+                raise PolicyConfigError(f"{where}: {effective} steps={steps} exceeds the "
+                                        f"model's {self.train_steps} train steps")
         run = self.train_steps if effective == "ddpm" else (steps or self.inference_steps)
         k = self.consensus if consensus is None else _check_consensus(consensus, where)
         return Sampling(effective, run, k, _check_pick(pick, where))

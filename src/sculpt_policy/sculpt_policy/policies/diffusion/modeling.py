@@ -30,6 +30,11 @@ class SculptDiffPolicy(nn.Module):
         cond_dim = 2 * cfg.encoder.latent_dim + ACTION_DIM
         self.noise_net = ConditionalUnet1D(ACTION_DIM, cond_dim, cfg.down_dims, cfg.kernel_size,
                                            cfg.n_groups, cfg.step_embed_dim)
+        # The distilled consistency net (sculpt_policy.distill): the noise net's shape, its
+        # output read through the same x0 formula; the noise net stays for ddpm / ddim.
+        self.consistency_net = ConditionalUnet1D(
+            ACTION_DIM, cond_dim, cfg.down_dims, cfg.kernel_size, cfg.n_groups,
+            cfg.step_embed_dim) if cfg.consistency else None
         self.schedule = NoiseSchedule(cfg.train_steps)
 
     def observation(self, state, goal, prev_norm):
@@ -55,8 +60,12 @@ class SculptDiffPolicy(nn.Module):
         """Normalised action chunks (B, H, 6)."""
         obs = self.observation(state, goal, prev_norm)
         shape = (obs.shape[0], self.cfg.horizon, ACTION_DIM)
-        return self.schedule.sample(self.noise_net, shape, obs, generator,
-                                    sampler or self.cfg.sampler,
+        sampler = sampler or self.cfg.sampler
+        if sampler == "consistency":
+            return self.schedule.consistency_sample(
+                self.consistency_net, shape, obs, generator, steps or self.cfg.inference_steps,
+                self.cfg.consistency_t_max)
+        return self.schedule.sample(self.noise_net, shape, obs, generator, sampler,
                                     steps or self.cfg.inference_steps)
 
     def normalise_previous(self, previous) -> np.ndarray:

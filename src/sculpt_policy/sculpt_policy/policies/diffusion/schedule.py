@@ -1,4 +1,5 @@
-"""DDPM training noise and DDPM / DDIM sampling, written out (no `diffusers` dependency).
+"""DDPM training noise and DDPM / DDIM / consistency sampling, written out (no `diffusers`
+dependency).
 
 Why our own: the maths is ~60 lines, we need only the squared-cosine schedule with epsilon
 prediction and sample clipping, and owning it keeps inference free of a large dependency whose
@@ -37,10 +38,13 @@ class NoiseSchedule:
 
     @torch.no_grad()
     def sample(self, model, shape, cond, generator: torch.Generator | None = None,
-               sampler: str = "ddim", steps: int | None = None) -> torch.Tensor:
-        """model(x, t (B,), cond) -> eps. DDPM uses all train steps; DDIM ``steps`` of them."""
+               sampler: str = "ddim", steps: int | None = None,
+               noise: torch.Tensor | None = None) -> torch.Tensor:
+        """model(x, t (B,), cond) -> eps. DDPM uses all train steps; DDIM ``steps`` of them.
+        ``noise``: the start (drawn from ``generator`` otherwise)."""
         device = cond.device
-        x = torch.randn(shape, generator=generator, device="cpu").to(device)
+        x = noise.to(device) if noise is not None else \
+            torch.randn(shape, generator=generator, device="cpu").to(device)
         if sampler == "ddpm":
             timesteps = list(range(self.train_steps - 1, -1, -1))
         elif sampler == "ddim":
@@ -76,3 +80,34 @@ class NoiseSchedule:
                 else:
                     x = mean
         return x
+
+    def consistency_x0(self, model, x, t: torch.Tensor, cond) -> torch.Tensor:
+        """A consistency net's clean chunk from x at steps t (B,): its output read as noise
+        through the DDPM x0 formula (unclipped: training differentiates it)."""
+        ab = self.alpha_bar.to(x.device)[t].to(x.dtype).view(-1, *[1] * (x.dim() - 1))
+        return (x - (1 - ab).sqrt() * model(x, t, cond).to(x.dtype)) / ab.sqrt()
+
+    def consistency_steps(self, steps: int, t_max: int) -> list[int]:
+        """The diffusion steps of a ``steps``-pass consistency sample: t_max, then evenly
+        down towards 0 (each pass after the first re-noises the last clean estimate)."""
+        return [int(round(t_max * (1 - k / steps))) for k in range(steps)]
+
+    @torch.no_grad()
+    def consistency_sample(self, model, shape, cond, generator: torch.Generator | None,
+                           steps: int, t_max: int) -> torch.Tensor:
+        """Multistep consistency sampling (Song et al. 2023, Alg. 1): x0 = f(noise, t_max),
+        then for each later step x0 = f(noise x0 to t, t); clipped as the samplers above."""
+        device = cond.device
+        x = torch.randn(shape, generator=generator, device="cpu").to(device)
+        ab_all = self.alpha_bar.to(device)
+        x0 = None
+        for t in self.consistency_steps(steps, t_max):
+            if x0 is not None:
+                z = torch.randn(shape, generator=generator, device="cpu").to(device)
+                ab = ab_all[t].float()
+                x = ab.sqrt() * x0 + (1 - ab).sqrt() * z
+            tt = torch.full((shape[0],), t, device=device, dtype=torch.long)
+            x0 = self.consistency_x0(model, x, tt, cond).float()
+            if self.clip:
+                x0 = x0.clamp(-self.clip, self.clip)
+        return x0
