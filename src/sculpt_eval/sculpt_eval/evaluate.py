@@ -16,11 +16,11 @@ cameras -> cloud_fusion -> policy_server -> gripper_driver, sculpt_loop's action
 Without --policy: the five policies of the paper's tables (DEFAULT_POLICIES). The demonstrations themselves are scored
 as the "demo" row, and the noise floor (two samplings of one surface) is reported.
 Episodes run on ``--workers`` Ray workers (sculpt_sim.fanout; each episode seeded by its run
-and its policy on one torch thread, so any worker gives the same record), saved as each ends. Outputs in --out: results.json
-(every run, in seed order; the command resumes from it, and ``--merge`` adds other machines'),
-tables.md,
-final_shapes.png (final clouds per policy next to the goal), tsne.png (encoder embeddings
-of demonstration states coloured by state index, the paper's Fig. 4).
+and its policy on one torch thread, so any worker gives the same record), saved as each ends.
+Outputs in --out: results.json (every run, in seed order; the command resumes from it, and
+``--merge`` adds other machines'), tables.md, final_shapes.png (final clouds per policy next
+to the goal), tsne.png (encoder embeddings of demonstration states coloured by state index,
+the paper's Fig. 4).
 """
 from __future__ import annotations
 

@@ -23,9 +23,10 @@ uniform stretch. The rotation comes from two Newton steps of the polar decomposi
 strain from the series of log(I + E) to E^3 on the stretch, the projected stretch from the
 series of exp; mathematically the SVD's return mapping (log S = V log(sig) V^T). A particle
 strained past ``svd_strain`` (one hit hard within a substep) or inverted takes the SVD.
-The SVD was 3.4 of 4.2 ms of a substep's particle loop. ``profile="reference"`` is the full schedule (descend, close, hold,
-open, retreat, settle), the yardstick ``sculpt-bench-clay`` compares against; what each option
-costs and changes is in docs/eval/levers.md ("The MPM clay's schedule").
+
+``profile="reference"`` is the full schedule (descend, close, hold, open, retreat, settle) on
+the SVD, the yardstick ``sculpt-bench-clay`` compares against; what each option costs and
+changes is in docs/eval/levers.md ("The MPM clay's schedule").
 """
 
 import os
