@@ -50,10 +50,7 @@ def teacher_ddim_step(schedule, noise_net, x_hi, t_hi, t_lo, obs) -> torch.Tenso
     """One deterministic DDIM step of the teacher from t_hi to t_lo (per sample)."""
     ab = schedule.alpha_bar.to(x_hi.device)
     ab_hi, ab_lo = (ab[t].float().view(-1, 1, 1) for t in (t_hi, t_lo))
-    eps = noise_net(x_hi, t_hi, obs).float()
-    x0 = ((x_hi - (1 - ab_hi).sqrt() * eps) / ab_hi.sqrt()).clamp(-schedule.clip, schedule.clip)
-    eps = (x_hi - ab_hi.sqrt() * x0) / (1 - ab_hi).sqrt()
-    return ab_lo.sqrt() * x0 + (1 - ab_lo).sqrt() * eps
+    return schedule.ddim_step(x_hi, noise_net(x_hi, t_hi, obs).float(), ab_hi, ab_lo)
 
 
 def observation_bank(policy, dataset, draws: int) -> tuple[torch.Tensor, torch.Tensor]:

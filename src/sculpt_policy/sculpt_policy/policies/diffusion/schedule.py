@@ -32,9 +32,20 @@ class NoiseSchedule:
         ab = self.alpha_bar.to(x0.device)[t].to(x0.dtype).view(-1, *[1] * (x0.dim() - 1))
         return ab.sqrt() * x0 + (1 - ab).sqrt() * noise
 
+    @staticmethod
+    def x0_unclipped(x, eps, ab):
+        return (x - (1 - ab).sqrt() * eps) / ab.sqrt()
+
     def _x0(self, x, eps, ab):
-        x0 = (x - (1 - ab).sqrt() * eps) / ab.sqrt()
+        x0 = self.x0_unclipped(x, eps, ab)
         return x0.clamp(-self.clip, self.clip) if self.clip else x0
+
+    def ddim_step(self, x, eps, ab, ab_prev):
+        """Deterministic DDIM (eta = 0) from alpha_bar ``ab`` to ``ab_prev`` (scalars or
+        per-sample, broadcast over x): the direction recomputed from the clipped x0."""
+        x0 = self._x0(x, eps, ab)
+        eps = (x - ab.sqrt() * x0) / (1 - ab).sqrt()
+        return ab_prev.sqrt() * x0 + (1 - ab_prev).sqrt() * eps
 
     @torch.no_grad()
     def sample(self, model, shape, cond, generator: torch.Generator | None = None,
@@ -61,13 +72,12 @@ class NoiseSchedule:
             tt = torch.full((shape[0],), t, device=device, dtype=torch.long)
             eps = model(x, tt, cond).float()
             ab = ab_all[t].float()
-            x0 = self._x0(x, eps, ab)
-            if sampler == "ddim":           # deterministic DDIM (eta = 0)
+            if sampler == "ddim":
                 t_prev = timesteps[i + 1] if i + 1 < len(timesteps) else -1
                 ab_prev = ab_all[t_prev].float() if t_prev >= 0 else torch.tensor(1.0, device=device)
-                eps = (x - ab.sqrt() * x0) / (1 - ab).sqrt()
-                x = ab_prev.sqrt() * x0 + (1 - ab_prev).sqrt() * eps
+                x = self.ddim_step(x, eps, ab, ab_prev)
             else:                           # DDPM posterior mean + noise
+                x0 = self._x0(x, eps, ab)
                 ab_prev = ab_all[t - 1].float() if t > 0 else torch.tensor(1.0, device=device)
                 beta = self.betas[t].float().to(device)
                 alpha = 1 - beta
@@ -85,7 +95,7 @@ class NoiseSchedule:
         """A consistency net's clean chunk from x at steps t (B,): its output read as noise
         through the DDPM x0 formula (unclipped: training differentiates it)."""
         ab = self.alpha_bar.to(x.device)[t].to(x.dtype).view(-1, *[1] * (x.dim() - 1))
-        return (x - (1 - ab).sqrt() * model(x, t, cond).to(x.dtype)) / ab.sqrt()
+        return self.x0_unclipped(x, model(x, t, cond).to(x.dtype), ab)
 
     def consistency_steps(self, steps: int, t_max: int) -> list[int]:
         """The diffusion steps of a ``steps``-pass consistency sample: t_max, then evenly
