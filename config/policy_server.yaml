@@ -6,10 +6,13 @@
 # (K chunks in one batch, the densest executed); without options, config.json's (compact:
 # DDPM-100, consensus 8). Unknown options, a sampler other than ddpm/ddim, steps with ddpm
 # other than the train steps, or options on a baseline stop the node with the reason.
+# An ACT checkpoint: "?latent=prior" (style latent from its prior; "&consensus=K" picks among K)
+# and any checkpoint "?ensemble=M" (ACT's temporal ensembling: one grasp a call). "heuristic"
+# picks its radial or linear mode by the goal.
 # E.g. ["compact=models/compact", "compact_fast=models/compact?sampler=ddim&steps=10"].
 policy_server:
   ros__parameters:
-    policies: ["compact=models/compact", "heuristic=heuristic:radial", "heuristic_linear=heuristic:linear"]
+    policies: ["compact=models/compact", "heuristic=heuristic", "heuristic_linear=heuristic:linear"]
     default_policy: compact
     min_points: 64
     max_points: 200000

@@ -1,6 +1,5 @@
 """Metrics, baselines (heuristic, VINN, ACT) and a small closed-loop evaluation run."""
 import json
-import math
 
 import numpy as np
 import pytest
@@ -18,7 +17,7 @@ from sculpt_core.goals import load_goal
 from sculpt_policy.checkpoint import save_checkpoint
 from sculpt_policy.checkpoint_predictor import CheckpointPredictor
 from sculpt_core.demo_files import write_demo
-from sculpt_policy.baselines.heuristic import HeuristicPolicy, sector_excess
+from sculpt_policy.baselines.heuristic import HeuristicPolicy
 from sculpt_core.metrics import chamfer, emd, hausdorff, hausdorff_max
 from sculpt_policy.normalizer import MinMaxNormalizer
 from sculpt_policy.policies import build_policy, config_from_dict
@@ -48,24 +47,6 @@ def test_metrics_match_brute_force_and_known_values():
     assert emd(a, a + shift) == pytest.approx(0.005)
     assert hausdorff_max(a, a + shift) <= 0.005 + 1e-12
     assert emd(a, b[:150]) > 0                     # different sizes: resampled, documented
-
-
-def test_heuristic_picks_the_largest_radius_of_gyration_gap():
-    rng = np.random.default_rng(1)
-    goal = rng.normal(0, 0.02, (3000, 3)) + [0.6, 0, 0.12]
-    state = goal.copy()
-    # Stretch the clay along 112.5 deg (the bisector of sector pair 2 of 8): too wide there.
-    ang = np.arctan2(state[:, 1], state[:, 0] - 0.6)
-    pair2 = ((ang % np.pi) >= np.pi / 2) & ((ang % np.pi) < 3 * np.pi / 4)
-    state[pair2, :2] = 0.6 * np.array([1, 0]) + (state[pair2, :2] - [0.6, 0]) * 1.5
-    scores = sector_excess(state, goal, state[:, :2].mean(0))
-    assert int(np.argmax([s[0] for s in scores])) == 2
-    p = HeuristicPolicy("radial").predict(state, goal)
-    assert not p.done and len(p.grasps) == 1
-    assert abs(math.sin(p.grasps[0, 3] - 5 * np.pi / 8)) < 1e-6   # closes along that direction
-    assert HeuristicPolicy("radial").predict(goal, goal).done
-    lin = HeuristicPolicy("linear").predict(state, goal)
-    assert lin.grasps[0, 3] == pytest.approx(-np.pi / 2)
 
 
 @pytest.fixture

@@ -323,9 +323,9 @@ def test_consensus_executes_the_chunk_in_the_densest_mode_of_k_samples(tmp_path)
     act = {**tiny.TINY_ACT, "encoder": TINY["encoder"]}
     act_path = save_checkpoint(tmp_path / "act", build_policy(config_from_dict(act),
                                                               official_normalizer()))
-    with pytest.raises(ValueError, match="consensus needs a diffusion checkpoint"):
+    with pytest.raises(ValueError, match="consensus=3 needs latent=prior"):   # z = 0: 3 alike
         make_predictor(f"{act_path}?consensus=3")
-    with pytest.raises(ValueError, match="pick=mode_mean needs a diffusion checkpoint"):
+    with pytest.raises(ValueError, match="pick=mode_mean needs consensus"):
         make_predictor(f"{act_path}?pick=mode_mean")
     with pytest.raises(PolicyConfigError, match="policy.consensus: unknown key"):
         config_from_dict(dict(act, consensus=3))          # ACT has no sampler to run 3 times

@@ -28,6 +28,7 @@ setup(
             "sculpt-demo = sculpt_eval.cell_demo:main",
             "sculpt-soak = sculpt_eval.soak:main",
             "sculpt-eval-scaling = sculpt_eval.scaling:main",
+            "sculpt-tune-heuristic = sculpt_eval.tune_heuristic:main",
         ],
     },
 )

@@ -1,24 +1,29 @@
 """sculpt-eval: closed-loop evaluation in the simulated cell, tables like the paper's I/II.
 
-    sculpt-eval --data DATA --out out/eval [--shapes x line cone] [--runs 5]
+    sculpt-eval --data DATA --out out/eval [--shapes x line cone] [--runs 10]
         [--policy NAME=SPEC ...] [--max-grasps 15] [--observation cameras|truth] [--ros]
         [--clay mpm|voxel] [--starts default|varied] [--replan-each-grasp] [--min-grasps K]
         [--workers N] [--ray-address HOST:PORT] [--merge OTHER_OUT ...]
+        [--confusion-goals GOAL ...]
     sculpt-eval --cell --out out/cell_eval --policy NAME=SERVED_NAME ... [--data DATA]
         [--operator-timeout S]     # the paper's protocol on a running cell (cell_protocol.py)
 
 Each policy (spec as for policy_server: a checkpoint dir, heuristic[:mode], vinn:ckpt:data;
-``{shape}`` in a spec is replaced by the shape, for single-goal policies) sculpts each shape
+or ``expert:{shape}``, the scripted expert's randomised plan, open loop; ``{shape}`` in a spec
+is replaced by the shape, for single-goal policies) sculpts each shape
 from a fresh block N times (seeds recorded) on the faithful MPM clay (``--clay voxel``: a fast
 smoke test whose figures mean nothing about sculpting) through the loop library (sculpt_core.loop; the
 same loop the ROS node runs), or with ``--ros`` through the whole ROS graph (sim_cell launch file:
 cameras -> cloud_fusion -> policy_server -> gripper_driver, sculpt_loop's action; slower).
-Without --policy: the five policies of the paper's tables (DEFAULT_POLICIES). The demonstrations themselves are scored
+Without --policy: the policies of the paper's tables, point-cloud and image-based
+(DEFAULT_POLICIES). The demonstrations themselves are scored
 as the "demo" row, and the noise floor (two samplings of one surface) is reported.
 Episodes run on ``--workers`` Ray workers (sculpt_sim.fanout; each episode seeded by its run
 and its policy on one torch thread, so any worker gives the same record), saved as each ends.
 Outputs in --out: results.json (every run, in seed order; the command resumes from it, and
-``--merge`` adds other machines'), tables.md, final_shapes.png (final clouds per policy next
+``--merge`` adds other machines'), tables.md (with our rows beside the paper's: paper.py; the
+confusion matrix also against ``--confusion-goals``, e.g. the training goals when the goals
+evaluated are ones no demonstration shows), final_shapes.png (final clouds per policy next
 to the goal), tsne.png (encoder embeddings of demonstration states coloured by state index,
 the paper's Fig. 4).
 """
@@ -39,18 +44,21 @@ from sculpt_core.metrics import all_metrics
 from sculpt_core.paths import model_path
 from sculpt_policy.registry import make_predictor, set_torch_threads
 from sculpt_sim.clay import BACKENDS, DEFAULT_BACKEND
-from sculpt_sim.expert import demonstration
+from sculpt_sim.expert import ScriptedExpert, demonstration
 from sculpt_sim.fanout import run_jobs
 from sculpt_sim.simulated_cell import SimulatedCell
 
 from .aggregate import confusion, summarise
 from .episodes import loop_record, run_episode, settings_mismatch
 from .plots import cd_curves_png, final_shapes_png, tsne_png
+from .paper import comparison_markdown
 from .tables import markdown_tables
 
 DEFAULT_POLICIES = {"diffusion (S)": "models/single_{shape}", "diffusion (M)": "models/compact",
                     "ACT (M)": "models/act_compact", "VINN": "vinn:models/compact:{data}",
-                    "heuristic": "heuristic:radial"}
+                    "heuristic": "heuristic", "diffusion (M, image)": "models/image_compact",
+                    "ACT (M, image)": "models/act_image_compact",
+                    "VINN (image)": "vinn:models/image_compact:{data}"}
 
 
 def resolve_spec(spec: str, shape: str, data: Path) -> str:
@@ -63,7 +71,8 @@ def main(argv=None) -> None:
                         "required but with --cell")
     parser.add_argument("--out", type=Path, default=Path("out/eval"))
     parser.add_argument("--shapes", nargs="+", default=list(SHAPE_DIRS))
-    parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--runs", type=int, help="episodes per goal and policy (default 10; "
+                        "with --cell 5, the paper's protocol)")
     parser.add_argument("--policy", action="append", default=[], metavar="NAME=SPEC")
     parser.add_argument("--max-grasps", type=int, default=loop.LoopSettings.max_grasps,
                         help="the loop's default (15); at 12, the Cone demonstrations' length, "
@@ -77,6 +86,9 @@ def main(argv=None) -> None:
                         help="execute only each chunk's first grasp, then ask again")
     parser.add_argument("--min-grasps", type=int, default=0,
                         help="stop tokens before this many grasps are not taken (loop.py)")
+    parser.add_argument("--confusion-goals", nargs="+", default=[], metavar="GOAL", help=(
+        "goals the confusion matrix also compares each final shape with (e.g. the training "
+        "goals, when evaluating goals no demonstration shows)"))
     parser.add_argument("--tsne", default="models/compact", help="checkpoint for tsne.png")
     parser.add_argument("--ros", action="store_true",
                         help="run the episodes through the ROS graph (cameras observation)")
@@ -96,6 +108,8 @@ def main(argv=None) -> None:
                              "(other machines' --out) that --out lacks; then run what is "
                              "still missing")
     args = parser.parse_args(argv)
+    if args.runs is None:
+        args.runs = 5 if args.cell else 10
     if args.data is None and not args.cell:
         parser.error("--data is required (but with --cell)")
     if args.cell and not args.policy:
@@ -108,6 +122,9 @@ def main(argv=None) -> None:
         parser.error("--starts varied, --replan-each-grasp and --min-grasps need the library "
                      "episodes (the ROS graph takes them from sculpt_loop's parameters)")
     specs = dict(p.split("=", 1) for p in args.policy) or dict(DEFAULT_POLICIES)
+    if (args.ros or args.cell) and any(v.startswith("expert:") for v in specs.values()):
+        parser.error("expert:<shape> runs in the library episodes only (policy_server does "
+                     "not serve the scripted expert)")
     args.out.mkdir(parents=True, exist_ok=True)
     results_path = args.out / "results.json"
     results = json.loads(results_path.read_text()) if results_path.exists() else {}
@@ -193,11 +210,19 @@ class EpisodeWorker:
         shape, name, run = job
         spec = self.resolved[(shape, name)]
         if spec not in self.predictors:
-            self.predictors[spec] = make_predictor(spec)
+            self.predictors[spec] = self.make(spec)
         if shape not in self.goals:
             self.goals[shape] = load_goal(shape)
         return run_episode(self.sim, self.predictors[spec], self.goals[shape],
                            episode_seed(run), *self.options)
+
+
+    def make(self, spec: str):
+        kind, _, shape = spec.partition(":")
+        if kind == "expert":
+            stage = self.sim.cell.stage
+            return ScriptedExpert(shape, stage.centre, stage.top_z)
+        return make_predictor(spec)
 
 
 def saved_seeds(results: dict, shape: str, name: str) -> set:
@@ -250,7 +275,7 @@ def summary_rows(results: dict, specs: dict, shape: str, goal, demos, runs: int 
     rows = {n: summarise(results[shape][n][:runs]) for n in specs
             if results.get(shape, {}).get(n)}
     demo_runs = [{**all_metrics(d.states[-1], goal), "n_grasps": len(d.actions),
-                  "inference_time": 0.0} for d in demos if d.shape == SHAPE_DIRS[shape]]
+                  "inference_time": 0.0} for d in demos if d.shape == SHAPE_DIRS.get(shape)]
     if demo_runs:
         rows["demo (expert)"] = summarise(demo_runs)
     return rows
@@ -259,8 +284,9 @@ def summary_rows(results: dict, specs: dict, shape: str, goal, demos, runs: int 
 def write_outputs(args, results: dict, summary: dict, noise: dict, goals: dict) -> str:
     """tables.md, summary.json (with the noise floor when measured), cd_curves.png and
     final_shapes.png in ``args.out``; the tables' markdown."""
-    matrix = confusion({s: results.get(s, {}) for s in args.shapes}, goals, args.runs)
-    tables = markdown_tables(summary, noise, matrix)
+    compared = {**goals, **{g: load_goal(g) for g in args.confusion_goals}}
+    matrix = confusion({s: results.get(s, {}) for s in args.shapes}, compared, args.runs)
+    tables = markdown_tables(summary, noise, matrix) + "\n" + comparison_markdown(summary)
     (args.out / "tables.md").write_text(tables)
     doc = {"summary": summary, **({"noise": noise} if noise else {}), "confusion": matrix}
     (args.out / "summary.json").write_text(json.dumps(doc, indent=2))

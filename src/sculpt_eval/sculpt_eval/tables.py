@@ -9,7 +9,7 @@ from .aggregate import STOP_AT_BEST
 def markdown_tables(summary: dict, noise: dict, matrix: dict | None = None) -> str:
     lines = []
     for shape, rows in summary.items():
-        lines += [f"### {SHAPE_DIRS[shape]}", "",
+        lines += [f"### {SHAPE_DIRS.get(shape, shape.upper())}", "",
                   "| policy | CD | EMD | Hausdorff | # grasps | inference (s) | runs (failed) |",
                   "| --- | --- | --- | --- | --- | --- | --- |"]
         for name, s in rows.items():
@@ -36,9 +36,9 @@ def markdown_tables(summary: dict, noise: dict, matrix: dict | None = None) -> s
                       f"{o['stops_at_best'] * 100:.0f} % |" for name, o in stops]
             lines.append("")
     for name, rows in (matrix or {}).items():
-        if len(rows) < 2:
+        goals = list(next(iter(rows.values()))) if rows else []
+        if len(goals) < 2:          # one goal compared: nothing to confuse it with
             continue
-        goals = list(next(iter(rows.values())))
         hits = sum(rows[g][g] for g in rows)
         total = sum(sum(r.values()) for r in rows.values())
         lines += [f"### Final shape closest to which goal: {name} ({hits}/{total} on the "

@@ -44,18 +44,19 @@ def densest_index(chunks: torch.Tensor) -> int:
 class CheckpointPredictor:
     def __init__(self, checkpoint, device="cpu", sampler: str | None = None,
                  steps: int | None = None, bf16: bool = False, consensus: int | None = None,
-                 pick: str = "densest"):
+                 pick: str = "densest", latent: str | None = None):
         self.policy, self.meta = load_checkpoint(checkpoint, device)
         cfg = self.policy.cfg
         self.name = f"{cfg.kind}:{cfg.name}"
         self.device = torch.device(device)
-        self.sampling = cfg.sampling(sampler, steps, consensus, pick, where=str(checkpoint))
+        self.sampling = cfg.sampling(sampler, steps, consensus, pick, latent,
+                                     where=str(checkpoint))
         self.bf16 = bf16
         self.num_points = cfg.num_points
 
     def with_sampling(self, **overrides) -> "CheckpointPredictor":
-        """This checkpoint sampling otherwise (``sampler``, ``steps``, ``consensus``, ``pick``
-        over its config's; the loaded model shared, the options validated)."""
+        """This checkpoint sampling otherwise (``sampler``, ``steps``, ``consensus``, ``pick``,
+        ``latent`` over its config's; the loaded model shared, the options validated)."""
         other = copy.copy(self)
         other.sampling = self.policy.cfg.sampling(**overrides, where=self.name)
         return other
@@ -66,8 +67,11 @@ class CheckpointPredictor:
 
     @property
     def sampler_name(self) -> str:
-        """What runs: 'ddim-10', 'ddpm-100', or the kind for one that does not denoise."""
-        return self.sampling.name if self.sampling.sampler else self.policy.cfg.kind
+        """What runs: 'ddim-10', 'ddpm-100', or the kind for one that does not denoise ('act',
+        'act prior latent')."""
+        if self.sampling.sampler:
+            return self.sampling.name
+        return self.policy.cfg.kind + (" prior latent" if self.sampling.latent == "prior" else "")
 
     @torch.no_grad()
     def predict(self, state, goal, previous=None, seed: int = 0) -> Prediction:
@@ -80,9 +84,10 @@ class CheckpointPredictor:
         g = torch.from_numpy(np.stack([resample(goal, self.num_points, rng)
                                        for _ in range(k)])).to(self.device)
         prev = torch.from_numpy(self.policy.normalise_previous(previous).astype(np.float32))
+        latent = {"latent": "prior"} if self.sampling.latent == "prior" else {}   # ACT's
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
             out = self.policy.sample(s, g, prev[None].expand(k, -1).to(self.device), gen,
-                                     self.sampling.sampler, self.sampling.steps)
+                                     self.sampling.sampler, self.sampling.steps, **latent)
         if k == 1:
             best = out[0]
         elif self.sampling.pick == "mode_mean":

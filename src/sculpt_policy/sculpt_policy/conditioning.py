@@ -42,9 +42,18 @@ def normalise_clouds(state: torch.Tensor, goal: torch.Tensor, scale: float):
     return (state - centre) / scale, (goal - centre) / scale
 
 
+def make_encoder(cfg):
+    """The clouds' encoder: PointBERT, or for ``observation: image`` the rendered image's
+    ResNet-18 (image_encoder.py)."""
+    if cfg.observation == "image":
+        from .image_encoder import ImageEncoder
+        return ImageEncoder(cfg.image)
+    return PointBERT(cfg.encoder)
+
+
 def make_goal_encoder(cfg):
-    """The goal's own PointBERT for ``goal_encoder: separate``, else None (shared)."""
-    return PointBERT(cfg.encoder) if cfg.goal_encoder == "separate" else None
+    """The goal's own encoder for ``goal_encoder: separate``, else None (shared)."""
+    return make_encoder(cfg) if cfg.goal_encoder == "separate" else None
 
 
 def encode_clouds(encoder, goal_encoder, state: torch.Tensor, goal: torch.Tensor,

@@ -15,7 +15,13 @@
                           policy.consensus); combines with sampler/steps
   <checkpoint dir>?consensus=K&pick=mode_mean
                           the mean of the densest chunk and its nearest others executed
-  heuristic[:radial|linear]
+  <act checkpoint>?latent=prior[&consensus=K]
+                          ACT's style latent drawn from its prior (default zero, the paper's);
+                          with consensus, K styles decoded and the densest executed
+  <checkpoint dir>?ensemble=M
+                          ACT's temporal ensembling (temporal_ensemble.py): asked every step,
+                          every chunk's prediction for the step averaged, weights exp(-M i)
+  heuristic[:auto|radial|linear]   the paper's heuristic (auto: the mode by the goal's shape)
   vinn:<checkpoint dir>:<dataset dir>   nearest neighbours in that checkpoint's latent space
 """
 from __future__ import annotations
@@ -24,7 +30,7 @@ from sculpt_core.cell_config import CellConfig, load_cell
 from sculpt_core.paths import model_path
 
 
-SPEC_OPTIONS = ("sampler", "steps", "consensus", "pick")
+SPEC_OPTIONS = ("sampler", "steps", "consensus", "pick", "latent", "ensemble")
 
 
 def split_spec_options(spec: str) -> tuple[str, dict]:
@@ -46,6 +52,14 @@ def split_spec_options(spec: str) -> tuple[str, dict]:
                 raise ValueError(f"policy {spec!r}: {key} must be a whole number >= 1, "
                                  f"got {value!r}")
             options[key] = int(value)
+        elif key == "ensemble":
+            try:
+                options[key] = float(value)
+            except ValueError:
+                options[key] = -1.0
+            if not options[key] >= 0 or options[key] == float("inf"):
+                raise ValueError(f"policy {spec!r}: ensemble must be a decay >= 0, got "
+                                 f"{value!r}")
         else:
             options[key] = value
     return base, options
@@ -57,10 +71,10 @@ def make_predictor(spec: str, device: str = "cpu", cell: CellConfig | None = Non
     kind, _, arg = spec.partition(":")
     if options and kind in ("heuristic", "vinn"):
         raise ValueError(f"policy {spec!r}: {kind} has no sampler; sampler/steps/consensus/"
-                         f"pick apply to diffusion checkpoints only")
+                         f"pick/latent/ensemble apply to checkpoints only")
     if kind == "heuristic":
         from .baselines.heuristic import HeuristicPolicy
-        return HeuristicPolicy(arg or "radial", (cell or load_cell()).workspace)
+        return HeuristicPolicy(arg or "auto", cell or load_cell())
     if kind == "vinn":
         ckpt, sep, data = arg.partition(":")
         if not sep:
@@ -72,7 +86,12 @@ def make_predictor(spec: str, device: str = "cpu", cell: CellConfig | None = Non
     path = model_path(spec)
     if not (path / "config.json").is_file():
         raise ValueError(f"policy {spec!r}: no checkpoint at {path} (and not a baseline name)")
-    return CheckpointPredictor(path, device=device, **options)
+    ensemble = options.pop("ensemble", None)
+    predictor = CheckpointPredictor(path, device=device, **options)
+    if ensemble is None:
+        return predictor
+    from .temporal_ensemble import TemporalEnsemble
+    return TemporalEnsemble(predictor, ensemble)
 
 
 def set_torch_threads(threads: int) -> None:

@@ -354,6 +354,9 @@ def init_encoder_from_pointbert(model, path, log=print) -> dict:
     """Load Point-BERT weights into ``model.encoder``; print what loaded and what did not.
     Raises if nothing loaded (a wrong file would otherwise train silently from scratch)."""
     path = Path(path)
+    if model.cfg.observation == "image":
+        raise ValueError("--pointbert: an image observation's encoder is a ResNet-18, not "
+                         "Point-BERT")
     if not path.is_file():
         raise FileNotFoundError(f"--pointbert {path}: no such file")
     report = load_pointbert_checkpoint(model.encoder, path)

@@ -3,8 +3,9 @@
     sculpt-gen-demos OUT_DIR [--per-shape 10] [--shapes x line cone] [--observation cameras]
                      [--clay mpm|voxel] [--seed S] [--first-index K] [--workers N]
                      [--ray-address HOST:PORT]
-    sculpt-gen-demos --make-goals [OUT_DIR]   # rewrite config/goals/{x,line,cone}.npy (or
-                                              # write them to OUT_DIR)
+    sculpt-gen-demos --make-goals [OUT_DIR] [--shapes ...]   # rewrite config/goals/<shape>.npy
+                                   # (or write them to OUT_DIR); also the unseen 't', 'l'
+
 
 The clay is the faithful MPM clay unless ``--clay voxel`` (a smoke-test backend: its shapes
 are not clay's). A goal is the most typical final state of the expert on that clay: the
@@ -34,7 +35,7 @@ from sculpt_core.demo_files import SHAPE_DIRS, write_demo
 from sculpt_core.metrics import all_metrics
 
 from .clay import BACKENDS, DEFAULT_BACKEND
-from .expert import SHAPES, demonstration
+from .expert import SHAPES, UNSEEN_SHAPES, demonstration
 from .fanout import run_jobs
 from .simulated_cell import SimulatedCell
 
@@ -63,13 +64,13 @@ def medoid(clouds) -> tuple[int, np.ndarray]:
 
 
 def make_goals(seed: int = 0, clay: str = DEFAULT_BACKEND, candidates: int = 6,
-               out: Path | None = None) -> dict:
+               out: Path | None = None, shapes=SHAPES) -> dict:
     out = out or goals_dir()
     out.mkdir(parents=True, exist_ok=True)
     sim = SimulatedCell(seed=seed, backend=clay)
     rng = np.random.default_rng(seed)
     report = {}
-    for shape in SHAPES:
+    for shape in shapes:
         finals = []
         for _ in tqdm(range(candidates), desc=f"{shape} goal candidates", unit="demo"):
             sim.reset(int(rng.integers(1 << 31)))
@@ -95,9 +96,9 @@ def render_demo(path: Path, states, grasps, goal, stage_top: float) -> None:
                  grasps=list(grasps) + [None, None], base_z=stage_top)
 
 
-def render_goals(path: Path, stage_top: float) -> None:
+def render_goals(path: Path, stage_top: float, shapes=SHAPES) -> None:
     from .render import render_strip
-    render_strip([load_goal(s) for s in SHAPES], path, list(SHAPES), base_z=stage_top)
+    render_strip([load_goal(s) for s in shapes], path, list(shapes), base_z=stage_top)
 
 
 class DemoWorker:
@@ -163,7 +164,9 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[1])
     parser.add_argument("out", nargs="?", type=Path)
     parser.add_argument("--per-shape", type=int, default=10)
-    parser.add_argument("--shapes", nargs="*", default=list(SHAPES), choices=SHAPES)
+    parser.add_argument("--shapes", nargs="*", default=list(SHAPES),
+                        choices=SHAPES + UNSEEN_SHAPES, help=f"demonstrations: of {SHAPES}; "
+                        f"--make-goals also of the goals no demonstration shows {UNSEEN_SHAPES}")
     parser.add_argument("--observation", choices=("cameras", "truth"), default="cameras",
                         help="cameras: virtual D415s + fusion (as the real cell); truth: fast")
     parser.add_argument("--clay", choices=BACKENDS, default=DEFAULT_BACKEND,
@@ -185,13 +188,16 @@ def main(argv=None) -> None:
                              "demonstration of each shape, expert_<shape>.png")
     args = parser.parse_args(argv)
     if args.make_goals:
-        make_goals(args.seed, args.clay, args.goal_candidates, out=args.out)
+        make_goals(args.seed, args.clay, args.goal_candidates, out=args.out, shapes=args.shapes)
         if args.render:
             args.render.mkdir(parents=True, exist_ok=True)
-            render_goals(args.render / "goals.png", load_cell().stage.top_z)
+            render_goals(args.render / "goals.png", load_cell().stage.top_z, args.shapes)
         return
     if args.out is None:
         parser.error("OUT_DIR is required unless --make-goals")
+    unseen = sorted(set(args.shapes) & set(UNSEEN_SHAPES))
+    if unseen:
+        parser.error(f"{unseen}: goals no demonstration shows (--make-goals only)")
     report = generate(args.out, args.per_shape, args.shapes, args.observation, args.seed,
                       clay=args.clay, render=args.render, fixed_order=args.fixed_order,
                       first_index=args.first_index, workers=args.workers,

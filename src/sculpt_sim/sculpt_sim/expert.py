@@ -12,6 +12,10 @@ So (SHUFFLED, FINISH, JITTER): the stages whose order is shuffled, an optional l
 canonical order, and a small jitter; the line is never mirrored and the cone always starts at
 the same face (either would put the final ridge elsewhere). The goals in config/goals/ are the
 medoids of such demonstrations (`sculpt-gen-demos --make-goals`).
+
+UNSEEN_SHAPES ('t', 'l') are goals no demonstration shows (never generated as training data):
+new plans from the Line's squeezes across a bar and the X's narrow pinches, to measure what a
+policy does with a goal it was never shown (`sculpt-gen-demos --make-goals --shapes t l`).
 """
 from __future__ import annotations
 
@@ -20,8 +24,10 @@ import math
 import numpy as np
 
 from sculpt_core.conventions import wrap_yaw
+from sculpt_core.prediction import Prediction
 
-SHAPES = ("x", "line", "cone")
+SHAPES = ("x", "line", "cone")             # the demonstrated (training) shapes
+UNSEEN_SHAPES = ("t", "l")                 # goals only: never in a dataset
 PAD_BOTTOM_CLEARANCE = 0.017    # z of a low squeeze: pad bottom 2 mm above the stage top
 SHUFFLED = {"x": (0, 1), "line": (0, 1), "cone": (0, 1)}   # stages whose order varies
 FINISH = {"line": True}    # the last stage once more, in canonical order
@@ -50,7 +56,13 @@ def canonical_plan(shape: str, centre, top: float) -> list[list[list[float]]]:
         for level, (dz, width) in enumerate(((0.0, 0.062), (0.012, 0.046), (0.024, 0.03))):
             rings.append([[cx, cy, z0 + dz, k * d45, width] for k in range(4)])
         return rings
-    raise ValueError(f"unknown shape {shape!r}; one of {SHAPES}")
+    if shape == "t":         # a bar along x across the top (+y), a stem along y below it
+        return [[[cx + dx, cy + 0.02, z0, math.pi / 2, 0.026] for dx in (-0.025, 0.0, 0.025)],
+                [[cx, cy + dy, z0, 0.0, 0.022] for dy in (-0.025, -0.005)]]
+    if shape == "l":         # a stem along y on the -x side, a foot along x on the -y side
+        return [[[cx - 0.02, cy + dy, z0, 0.0, 0.026] for dy in (0.025, 0.005)],
+                [[cx + dx, cy - 0.02, z0, math.pi / 2, 0.026] for dx in (-0.01, 0.015)]]
+    raise ValueError(f"unknown shape {shape!r}; one of {SHAPES + UNSEEN_SHAPES}")
 
 
 def demonstration(shape: str, centre, top: float, rng: np.random.Generator | None,
@@ -76,3 +88,25 @@ def demonstration(shape: str, centre, top: float, rng: np.random.Generator | Non
     # The gripper is symmetric under a half turn: either yaw of the pair is a valid demo.
     g[:, 3] = wrap_yaw(g[:, 3])
     return g
+
+
+class ScriptedExpert:
+    """The expert as a Predictor (sculpt_core.prediction), to score it as the policies are
+    scored (sculpt-eval's spec ``expert:<shape>``, e.g. on a goal no demonstration shows): the
+    first call of an episode (no previous grasp) answers a whole randomised demonstration of
+    ``shape``, drawn from the call's seed; every later call answers done. Open loop, as the
+    demonstrations were made."""
+
+    num_points = None
+
+    def __init__(self, shape: str, centre, top: float):
+        canonical_plan(shape, centre, top)         # ValueError for an unknown shape
+        self.shape, self.centre, self.top = shape, centre, top
+        self.name = f"expert:{shape}"
+
+    def predict(self, state, goal, previous=None, seed: int = 0) -> Prediction:
+        if previous is not None:
+            return Prediction(np.zeros((0, 5)), True, np.zeros((0, 6)), 0.0)
+        grasps = demonstration(self.shape, self.centre, self.top, np.random.default_rng(seed))
+        chunk = np.column_stack([grasps, -np.ones(len(grasps))])
+        return Prediction(grasps, False, chunk, 0.0)

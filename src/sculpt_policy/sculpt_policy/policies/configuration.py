@@ -8,12 +8,15 @@ from dataclasses import dataclass
 from sculpt_core import schema
 from sculpt_core.schema import setting
 
+from ..image_encoder import ImageEncoderConfig
 from ..pointbert import EncoderConfig
 
 ACTION_DIM = 6      # x, y, z, yaw, width, stop flag
 FIRST_PREVIOUS = ("home", "zeros")
 GOAL_ENCODERS = ("shared", "separate")
+OBSERVATIONS = ("cloud", "image")
 CONSENSUS_PICKS = ("densest", "mode_mean")
+LATENTS = ("zero", "prior")       # ACT's style latent at inference
 
 
 class PolicyConfigError(schema.ConfigError):
@@ -29,6 +32,7 @@ class Sampling:
     steps: int | None = None         # denoising steps run
     consensus: int = 1               # chunks sampled per prediction (the densest executed)
     pick: str = "densest"            # densest | mode_mean
+    latent: str = "zero"             # ACT: z = 0 (the paper's) or drawn from the prior
 
     @property
     def name(self) -> str:
@@ -51,16 +55,27 @@ class PolicyConfig:
         "(checkpoints written before this option)"))
     goal_encoder: str = setting("shared", choices=GOAL_ENCODERS, description=(
         "the goal's encoder: the state's PointBERT (the paper's) or one of its own"))
+    observation: str = setting("cloud", choices=OBSERVATIONS, description=(
+        "what the encoder reads: the cloud (PointBERT, ``encoder``) or the cloud rendered to "
+        "an image from a fixed camera (ResNet-18, ``image``: the paper's image baselines)"))
+    image: ImageEncoderConfig = setting(default_factory=ImageEncoderConfig, description=(
+        "the image observation and its encoder (observation: image)"))
+
+    @property
+    def cloud_latent_dim(self) -> int:
+        """The encoder's output per cloud (PointBERT's or the image encoder's)."""
+        return self.image.latent_dim if self.observation == "image" else self.encoder.latent_dim
 
     def to_dict(self) -> dict:
         return {**schema.to_dict(self), "kind": self.kind}
 
     def sampling(self, sampler: str | None = None, steps: int | None = None,
                  consensus: int | None = None, pick: str = "densest",
-                 where: str = "policy") -> Sampling:
+                 latent: str | None = None, where: str = "policy") -> Sampling:
         """The inference options with a spec's overrides, validated against this model
         (PolicyConfigError naming ``where``). A kind that decodes one chunk deterministically
         takes none."""
+        _no_latent(latent, self.kind, where)
         if sampler is not None or steps not in (None, 1):      # steps=1: its one pass
             raise PolicyConfigError(f"{where}: the {self.kind} policy has no sampler "
                                     "(sampler/steps apply to diffusion checkpoints)")
@@ -82,6 +97,12 @@ def _check_consensus(consensus, where: str) -> int:
         raise PolicyConfigError(f"{where}: consensus must be a whole number >= 1, got "
                                 f"{consensus!r}")
     return consensus
+
+
+def _no_latent(latent, kind: str, where: str) -> None:
+    if latent is not None:
+        raise PolicyConfigError(f"{where}: latent applies to ACT checkpoints (the {kind} "
+                                "policy has no style latent)")
 
 
 def _check_pick(pick, where: str) -> str:

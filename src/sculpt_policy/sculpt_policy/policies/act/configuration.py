@@ -6,7 +6,8 @@ from dataclasses import dataclass
 
 from sculpt_core.schema import setting
 
-from ..configuration import PolicyConfig
+from ..configuration import (LATENTS, PolicyConfig, PolicyConfigError, Sampling,
+                             _check_consensus, _check_pick)
 
 CVAE_INPUTS = ("actions", "observation")
 
@@ -24,3 +25,23 @@ class ACTConfig(PolicyConfig):
         "what the CVAE encoder (training only) reads besides the demonstrated chunk: the "
         "previous action (the original ACT's) or also the cloud latents (observation: "
         "checkpoints written before this option)"))
+
+    def sampling(self, sampler: str | None = None, steps: int | None = None,
+                 consensus: int | None = None, pick: str = "densest",
+                 latent: str | None = None, where: str = "policy") -> Sampling:
+        """One deterministic decode with z = 0 (the paper's ACT), or ``latent=prior``: z drawn
+        from the CVAE's prior N(0, I), one per chunk, so ``consensus=K`` decodes K styles and
+        executes the densest (as the diffusion policy picks among its samples)."""
+        if sampler is not None or steps not in (None, 1):      # steps=1: its one pass
+            raise PolicyConfigError(f"{where}: the act policy has no sampler (sampler/steps "
+                                    "apply to diffusion checkpoints)")
+        latent = latent or "zero"
+        if latent not in LATENTS:
+            raise PolicyConfigError(f"{where}: latent must be one of {LATENTS}, got {latent!r}")
+        k = 1 if consensus is None else _check_consensus(consensus, where)
+        if k > 1 and latent != "prior":
+            raise PolicyConfigError(f"{where}: consensus={k} needs latent=prior (with z = 0 "
+                                    "every chunk is the same decode)")
+        if _check_pick(pick, where) != "densest" and k == 1:
+            raise PolicyConfigError(f"{where}: pick={pick} needs consensus=K (and latent=prior)")
+        return Sampling(None, None, k, pick, latent)

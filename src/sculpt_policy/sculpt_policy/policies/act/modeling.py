@@ -5,7 +5,9 @@ Observation tokens: encode(state), encode(goal) (the shared PointBERT or the goa
 and the previous action, each projected to d_model. Training: a transformer encoder reads
 [cls, observation tokens, action tokens] and gives the style latent z (mean, log-variance);
 a transformer decoder with H learned queries reads [z, observation tokens] and outputs the
-chunk. Loss: L1 reconstruction + kl_weight x KL. Inference: z = 0 (deterministic).
+chunk. Loss: L1 reconstruction + kl_weight x KL. Inference: z = 0 (deterministic, the
+paper's), or ``latent=prior``: z ~ N(0, I) per chunk (with consensus, the densest of K styles).
+Temporal ensembling of the chunks is the predictor's (temporal_ensemble.py).
 
 ``cvae_input: actions`` (the original ACT's): the CVAE encoder reads [cls, previous action,
 action tokens], not the cloud latents. With ``observation`` it reads the state and goal
@@ -18,8 +20,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ...conditioning import encode_clouds, make_goal_encoder, normalise_previous
-from ...pointbert import PointBERT
+from ...conditioning import encode_clouds, make_encoder, make_goal_encoder, normalise_previous
 from ..configuration import ACTION_DIM
 
 
@@ -28,9 +29,9 @@ class ACTPolicy(nn.Module):
         super().__init__()
         self.cfg, self.normalizer = cfg, normalizer
         d, latent = cfg.dim_model, cfg.latent_dim
-        self.encoder = PointBERT(cfg.encoder)
+        self.encoder = make_encoder(cfg)
         self.goal_encoder = make_goal_encoder(cfg)
-        zdim = cfg.encoder.latent_dim
+        zdim = cfg.cloud_latent_dim
         self.obs_proj = nn.ModuleList([nn.Linear(zdim, d), nn.Linear(zdim, d),
                                        nn.Linear(ACTION_DIM, d)])
         self.action_proj = nn.Linear(ACTION_DIM, d)
@@ -76,9 +77,12 @@ class ACTPolicy(nn.Module):
         return self.loss(state, goal, prev_norm, actions_norm, generator)
 
     @torch.no_grad()
-    def sample(self, state, goal, prev_norm, generator=None, sampler=None, steps=None):
+    def sample(self, state, goal, prev_norm, generator=None, sampler=None, steps=None,
+               latent="zero"):
         obs = self._obs_tokens(state, goal, prev_norm)
-        z = torch.zeros(obs.shape[0], self.cfg.latent_dim, device=obs.device)
+        shape = (obs.shape[0], self.cfg.latent_dim)
+        z = torch.zeros(shape, device=obs.device) if latent == "zero" else \
+            torch.randn(shape, generator=generator).to(obs.device)
         return self._decode(obs, z).clamp(-1, 1)
 
     def normalise_previous(self, previous) -> np.ndarray:

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from sculpt_core.schema import IntList, setting
 
 from ..configuration import (PolicyConfig, PolicyConfigError, Sampling, _check_consensus,
-                             _check_pick)
+                             _check_pick, _no_latent)
 
 SAMPLERS = ("ddpm", "ddim", "consistency")
 
@@ -49,7 +49,8 @@ class DiffusionConfig(PolicyConfig):
 
     def sampling(self, sampler: str | None = None, steps: int | None = None,
                  consensus: int | None = None, pick: str = "densest",
-                 where: str = "policy") -> Sampling:
+                 latent: str | None = None, where: str = "policy") -> Sampling:
+        _no_latent(latent, self.kind, where)
         if sampler is not None and sampler not in SAMPLERS:
             raise PolicyConfigError(f"{where}: sampler must be one of {SAMPLERS}, got "
                                     f"{sampler!r}")

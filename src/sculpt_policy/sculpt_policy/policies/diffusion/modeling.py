@@ -11,9 +11,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from ...conditioning import encode_clouds, make_goal_encoder, normalise_previous
+from ...conditioning import encode_clouds, make_encoder, make_goal_encoder, normalise_previous
 from ...normalizer import MinMaxNormalizer
-from ...pointbert import PointBERT
 from ..configuration import ACTION_DIM
 from .configuration import DiffusionConfig
 from .schedule import NoiseSchedule
@@ -25,9 +24,9 @@ class SculptDiffPolicy(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.normalizer = normalizer
-        self.encoder = PointBERT(cfg.encoder)
+        self.encoder = make_encoder(cfg)
         self.goal_encoder = make_goal_encoder(cfg)
-        cond_dim = 2 * cfg.encoder.latent_dim + ACTION_DIM
+        cond_dim = 2 * cfg.cloud_latent_dim + ACTION_DIM
         self.noise_net = ConditionalUnet1D(ACTION_DIM, cond_dim, cfg.down_dims, cfg.kernel_size,
                                            cfg.n_groups, cfg.step_embed_dim)
         # The distilled consistency net (sculpt_policy.distill): the noise net's shape, its
