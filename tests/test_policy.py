@@ -379,9 +379,9 @@ MODELS = Path(__file__).resolve().parents[1] / "models"
 @pytest.mark.parametrize("name", sorted(p.name for p in MODELS.iterdir()
                                         if (p / "config.json").is_file()))
 def test_every_shipped_checkpoint_loads_as_its_kind_and_answers(name):
-    """The checkpoints in models/ were written before the per-kind configs (every kind's keys
-    in one config.json, ACT's named act_*): each loads into its kind's validated config and
-    answers one prediction (one denoising pass, to keep it fast)."""
+    """The checkpoints in models/ (most written before the per-kind configs: every kind's
+    keys in one config.json, ACT's named act_*; the image ones after) each load into their
+    kind's validated config and answer one prediction (one denoising pass, to keep it fast)."""
     from sculpt_core.cell_config import load_cell
     from sculpt_policy.synthetic import synthetic_clouds
     saved = json.loads((MODELS / name / "config.json").read_text())["policy"]
@@ -393,7 +393,9 @@ def test_every_shipped_checkpoint_loads_as_its_kind_and_answers(name):
         assert isinstance(cfg, DiffusionConfig) and cfg.consensus == saved.get("consensus", 1)
         predictor = predictor.with_sampling(sampler="ddim", steps=1, consensus=1)
     else:
-        assert cfg.dim_model == saved["act_dim"] and cfg.cvae_input == saved["act_cvae_input"]
+        assert cfg.dim_model == saved.get("dim_model", saved.get("act_dim"))
+        assert cfg.cvae_input == saved.get("cvae_input", saved.get("act_cvae_input"))
+    assert cfg.observation == saved.get("observation", "cloud")
     state, goal = synthetic_clouds(0, load_cell())
     prediction = predictor.predict(state, goal, None, seed=1)
     assert prediction.chunk.shape == (cfg.horizon, 6) and np.isfinite(prediction.chunk).all()
