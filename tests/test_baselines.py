@@ -122,10 +122,10 @@ def test_act_latent_from_the_prior_with_consensus_and_temporal_ensembling(tmp_pa
         assert len(p.grasps) == 1
         previous = p.grasps[0]
     # Yaws either side of the half-turn wrap (+89, -89 deg) average to 90 deg, not to 0.
-    from sculpt_policy.temporal_ensemble import ensemble_mean
+    from sculpt_core.conventions import mean_grasp
     rows = np.zeros((2, 6))
     rows[:, 3] = np.radians([89.0, -89.0])
-    assert abs(abs(ensemble_mean(rows, np.ones(2))[3]) - np.pi / 2) < 1e-9
+    assert abs(abs(mean_grasp(rows, np.ones(2))[3]) - np.pi / 2) < 1e-9
     restarted = ensemble.predict(state, goal, None, seed=10)
     np.testing.assert_allclose(restarted.chunk[0], chunks[0][0], atol=1e-9)
     other = ensemble.predict(state, goal, previous + 0.01, seed=11)       # not its last answer

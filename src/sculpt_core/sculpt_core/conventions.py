@@ -31,6 +31,18 @@ def wrap_yaw(yaw):
     return float(wrapped) if wrapped.ndim == 0 else wrapped
 
 
+def mean_grasp(rows, weights) -> np.ndarray:
+    """Weighted mean of grasp rows (K, >= 4: x, y, z, yaw, ...), the yaw on the gripper's
+    half-turn circle (circular mean of twice the yaw): +89 and -89 deg average to 90, not 0."""
+    rows = np.asarray(rows, dtype=np.float64)
+    w = np.asarray(weights, dtype=np.float64)
+    w = w / w.sum()
+    out = (w[:, None] * rows).sum(axis=0)
+    out[3] = wrap_yaw(0.5 * math.atan2((w * np.sin(2 * rows[:, 3])).sum(),
+                                       (w * np.cos(2 * rows[:, 3])).sum()))
+    return out
+
+
 def yaw_difference(a: float, b: float) -> float:
     """How far apart two closing yaws are (rad, [0, pi/2]): the gripper's half-turn symmetry
     makes a and a + pi one grasp."""

@@ -11,27 +11,17 @@ One ensemble follows one episode at a time (policy_server answers under a lock).
 starts with a call without a previous grasp, and a previous grasp that is not the
 one this ensemble answered last (another client, a grasp the loop changed) starts one too: a
 chunk is only a plan for the episode that asked for it. The yaw is averaged on the gripper's
-half-turn circle (the circular mean of twice the yaw, as VINN's): +89 and -89 deg are one
+half-turn circle (sculpt_core.conventions.mean_grasp, as VINN's): +89 and -89 deg are one
 grasp, and their plain mean, 0 deg, another one.
 """
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
 
-from sculpt_core.conventions import wrap_yaw
+from sculpt_core.conventions import mean_grasp
 from sculpt_core.prediction import Prediction, split_chunk
-
-
-def ensemble_mean(rows: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Weighted mean of (K, 6) chunk rows, the yaw (column 3) on the half-turn circle."""
-    w = weights / weights.sum()
-    row = (w[:, None] * rows).sum(axis=0)
-    row[3] = wrap_yaw(0.5 * math.atan2((w * np.sin(2 * rows[:, 3])).sum(),
-                                       (w * np.cos(2 * rows[:, 3])).sum()))
-    return row
 
 
 class TemporalEnsemble:
@@ -64,7 +54,7 @@ class TemporalEnsemble:
         self.chunks = [(t, c) for t, c in self.chunks if self.step - t < horizon]
         rows = np.array([c[self.step - t] for t, c in self.chunks])      # oldest first
         weights = np.exp(-self.decay * np.arange(len(rows)))
-        row = ensemble_mean(rows, weights)
+        row = mean_grasp(rows, weights)
         grasps, done = split_chunk(row[None])
         if len(grasps):
             self.answered = grasps[0].copy()

@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from sculpt_core.cell_config import load_cell
-from sculpt_core.conventions import wrap_yaw
+from sculpt_core.conventions import mean_grasp
 
 from ..checkpoint import load_checkpoint
 from ..conditioning import embed_clouds
@@ -71,10 +71,6 @@ class VINNPolicy:
         if w[stop].sum() > 0.5:
             return Prediction(np.zeros((0, 5)), True, np.zeros((0, 6)),
                               time.perf_counter() - t0)
-        acts, ww = self.actions[idx[~stop]], w[~stop] / w[~stop].sum()
-        mean = (acts * ww[:, None]).sum(0)
-        # Yaw: circular mean of the doubled angle (half-turn symmetric gripper).
-        mean[3] = wrap_yaw(0.5 * math.atan2((ww * np.sin(2 * acts[:, 3])).sum(),
-                                            (ww * np.cos(2 * acts[:, 3])).sum()))
+        mean = mean_grasp(self.actions[idx[~stop]], w[~stop])     # yaw on the half-turn circle
         return Prediction(mean[None], False, np.append(mean, -1.0)[None],
                           time.perf_counter() - t0)
