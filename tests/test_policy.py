@@ -64,6 +64,23 @@ def test_schedule_is_squared_cosine_and_noise_is_consistent():
     np.testing.assert_allclose(noisy[:, 0, 0], s.alpha_bar[t].sqrt().float(), rtol=1e-5)
 
 
+def test_consistency_net_output_is_read_as_velocity():
+    """A consistency net that returns the true velocity v = sqrt(ab) eps - sqrt(1 - ab) x0 of
+    x = sqrt(ab) x0 + sqrt(1 - ab) eps gives x0 back at every step, the noisiest included;
+    at t = 0 any bounded output moves x by under 3 %."""
+    s = NoiseSchedule(100)
+    gen = torch.Generator().manual_seed(0)
+    x0, eps = torch.rand(5, 4, 6, generator=gen) * 2 - 1, torch.randn(5, 4, 6, generator=gen)
+    t = torch.tensor([0, 10, 50, 95, 99])
+    ab = s.alpha_bar[t].float().view(-1, 1, 1)
+    x = s.add_noise(x0, eps, t)
+    velocity = ab.sqrt() * eps - (1 - ab).sqrt() * x0
+    np.testing.assert_allclose(s.consistency_x0(lambda *_: velocity, x, t, None), x0,
+                               atol=1e-5)
+    at_zero = s.consistency_x0(lambda *_: torch.ones(1, 4, 6), x0[:1], t[:1], None)
+    assert float((at_zero - x0[:1]).abs().max()) < 0.03
+
+
 def test_normalizer_round_trip_and_constant_dims():
     data = np.array([[0.5, 1.0, 3.0], [0.7, 1.0, 5.0]])
     n = MinMaxNormalizer.fit(data)

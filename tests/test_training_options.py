@@ -331,6 +331,41 @@ def test_consensus_executes_the_chunk_in_the_densest_mode_of_k_samples(tmp_path)
         config_from_dict(dict(act, consensus=3))          # ACT has no sampler to run 3 times
 
 
+def test_consensus_resampled_once_encodes_one_observation_for_its_k_chunks(tmp_path):
+    """?resample=once: one resampling of each cloud through the encoder (batch 1), the noise
+    net conditioned on that observation for all K chunks, which differ by their noise; the
+    default resamples and encodes per chunk."""
+    torch.manual_seed(0)
+    path = tiny.tiny_checkpoint(tmp_path / "tiny", config=TINY)
+    state = np.random.default_rng(1).normal(0, 0.01, (300, 3)) + [0.63, 0.0, 0.13]
+
+    def seen(spec):
+        predictor = make_predictor(spec)
+        encoded, conditions = [], []
+        hooks = [predictor.policy.encoder.register_forward_hook(
+                     lambda _m, args, _o: encoded.append(args[0].shape[0])),
+                 predictor.policy.noise_net.register_forward_hook(
+                     lambda _m, args, out: conditions.append((args[2].clone(), out.clone())))]
+        prediction = predictor.predict(state, state, seed=3)
+        for hook in hooks:
+            hook.remove()
+        assert np.isfinite(prediction.chunk).all()
+        return predictor, encoded, conditions
+
+    once, encoded, conditions = seen(f"{path}?consensus=4&steps=2&resample=once")
+    assert once.sampling.resample == "once" and len(conditions) == 2
+    assert sum(encoded) == 2                       # state and goal, one resampling each
+    for cond, eps in conditions:
+        assert cond.shape[0] == 4 and torch.equal(cond, cond[:1].expand(4, -1))
+        assert len({row.numpy().tobytes() for row in eps}) == 4     # four noises
+    each, encoded, conditions = seen(f"{path}?consensus=4&steps=2")
+    assert each.sampling.resample == "each" and sum(encoded) == 8
+    assert len({row.numpy().tobytes() for row in conditions[0][0]}) == 4
+    with pytest.raises(ValueError, match="resample must be one of"):
+        make_predictor(f"{path}?resample=twice")
+    assert make_predictor(f"{path}?steps=1&consensus=1&resample=once").consensus == 1
+
+
 def test_consensus_is_the_checkpoints_default_and_a_spec_overrides_it(tmp_path):
     """config.json's consensus is what a plain spec runs; a checkpoint written before the
     option (no key) runs one sample; ?consensus=K overrides either."""
@@ -569,6 +604,20 @@ def test_distilled_consistency_net_answers_in_one_pass_and_keeps_its_teacher(tmp
     for key, value in kept.noise_net.state_dict().items():
         assert torch.equal(distilled.noise_net.state_dict()[key], value), key
     assert meta["distill"]["teacher"] == str(teacher)
+    # As models/compact ships one: the teacher's default kept, the net on request, fp16.
+    fast = distill(teacher, tmp_path / "data", tmp_path / "kept", steps=2, batch=8, skip=5,
+                   t_max=15, draws=2, pairs_count=8, teacher_steps=4, progress=False,
+                   fp16=True, keep_teacher_default=True)
+    assert fast["steps"] == 2
+    kept_default, calls = passes(str(tmp_path / "kept"))
+    assert kept_default.sampling == make_predictor(str(teacher)).sampling
+    assert calls == {"consistency": 0, "noise": 5}
+    assert passes(f"{tmp_path / 'kept'}?sampler=consistency&steps=1&consensus=3&"
+                  "resample=once")[1] == {"consistency": 1, "noise": 0}
+    from safetensors import safe_open
+    with safe_open(tmp_path / "kept" / "model.safetensors", "pt") as weights:
+        assert {weights.get_tensor(k).dtype for k in weights.keys()
+                if weights.get_tensor(k).is_floating_point()} == {torch.float16}
     with pytest.raises(ValueError, match="DDIM-5 starts at t=16, not t_max=15"):
         distill(teacher, tmp_path / "data", tmp_path / "bad", steps=1, batch=8, skip=5,
                 t_max=15, teacher_steps=5, pairs_count=8, progress=False)

@@ -11,7 +11,8 @@ policy:
   step_embed_dim: 64
   train_steps: 100
   # DDPM-100, the paper's sampler (DDIM-10's chunks follow their initial noise more than the
-  # goal: docs/eval/levers.md); ?sampler=ddim&steps=10 is the fast one.
+  # goal: docs/eval/levers.md). The fast one is the consistency net sculpt-distill adds
+  # (README): models/compact?sampler=consistency&steps=1&consensus=16&resample=once.
   sampler: ddpm
   inference_steps: 10     # for sampler ddim only
   # 8 chunks sampled in one batch, the one in the densest mode executed: X's demonstrations

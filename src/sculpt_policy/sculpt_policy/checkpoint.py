@@ -24,8 +24,9 @@ def _atomic(path: Path, write) -> None:
 
 
 def save_checkpoint(path, policy: torch.nn.Module, meta: dict | None = None,
-                    training_state: dict | None = None) -> Path:
-    """Write the checkpoint files into directory ``path`` (other files there are kept).
+                    training_state: dict | None = None, fp16: bool = False) -> Path:
+    """Write the checkpoint files into directory ``path`` (other files there are kept);
+    ``fp16``: floating-point weights stored as float16 (how models/ ships them).
 
     Each file is replaced atomically; config.json goes last, so a checkpoint whose
     config.json is present has its weights complete.
@@ -33,6 +34,8 @@ def save_checkpoint(path, policy: torch.nn.Module, meta: dict | None = None,
     path = Path(path)
     path.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().cpu().contiguous() for k, v in policy.state_dict().items()}
+    if fp16:
+        state = {k: v.half() if v.is_floating_point() else v for k, v in state.items()}
     _atomic(path / "model.safetensors", lambda f: save_file(state, f))
     if training_state is not None:
         _atomic(path / "training_state.pt", lambda f: torch.save(training_state, f))

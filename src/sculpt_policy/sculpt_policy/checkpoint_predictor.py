@@ -44,19 +44,21 @@ def densest_index(chunks: torch.Tensor) -> int:
 class CheckpointPredictor:
     def __init__(self, checkpoint, device="cpu", sampler: str | None = None,
                  steps: int | None = None, bf16: bool = False, consensus: int | None = None,
-                 pick: str = "densest", latent: str | None = None):
+                 pick: str = "densest", latent: str | None = None,
+                 resample: str | None = None):
         self.policy, self.meta = load_checkpoint(checkpoint, device)
         cfg = self.policy.cfg
         self.name = f"{cfg.kind}:{cfg.name}"
         self.device = torch.device(device)
-        self.sampling = cfg.sampling(sampler, steps, consensus, pick, latent,
+        self.sampling = cfg.sampling(sampler, steps, consensus, pick, latent, resample,
                                      where=str(checkpoint))
         self.bf16 = bf16
         self.num_points = cfg.num_points
 
     def with_sampling(self, **overrides) -> "CheckpointPredictor":
         """This checkpoint sampling otherwise (``sampler``, ``steps``, ``consensus``, ``pick``,
-        ``latent`` over its config's; the loaded model shared, the options validated)."""
+        ``latent``, ``resample`` over its config's; the loaded model shared, the options
+        validated)."""
         other = copy.copy(self)
         other.sampling = self.policy.cfg.sampling(**overrides, where=self.name)
         return other
@@ -79,15 +81,17 @@ class CheckpointPredictor:
         rng = np.random.default_rng(seed if seed else None)
         gen = torch.Generator().manual_seed(int(seed) if seed else int(rng.integers(1 << 62)))
         k = self.sampling.consensus
+        clouds = 1 if self.sampling.resample == "once" else k      # resamplings encoded
         s = torch.from_numpy(np.stack([resample(state, self.num_points, rng)
-                                       for _ in range(k)])).to(self.device)
+                                       for _ in range(clouds)])).to(self.device)
         g = torch.from_numpy(np.stack([resample(goal, self.num_points, rng)
-                                       for _ in range(k)])).to(self.device)
+                                       for _ in range(clouds)])).to(self.device)
         prev = torch.from_numpy(self.policy.normalise_previous(previous).astype(np.float32))
         latent = {"latent": "prior"} if self.sampling.latent == "prior" else {}   # ACT's
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
-            out = self.policy.sample(s, g, prev[None].expand(k, -1).to(self.device), gen,
-                                     self.sampling.sampler, self.sampling.steps, **latent)
+            out = self.policy.sample(s, g, prev[None].expand(clouds, -1).to(self.device), gen,
+                                     self.sampling.sampler, self.sampling.steps,
+                                     copies=k // clouds, **latent)
         if k == 1:
             best = out[0]
         elif self.sampling.pick == "mode_mean":

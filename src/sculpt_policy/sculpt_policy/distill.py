@@ -4,7 +4,8 @@ et al. 2023, on our DDPM schedule).
 
     sculpt-distill --teacher models/compact --data DATA_DIR --out CKPT_DIR [--steps 3000]
         [--batch 64] [--lr 1e-4] [--skip 5] [--t-max 95] [--target-decay 0.95]
-        [--sampler-steps 2] [--consensus 8] [--draws 16]
+        [--sampler-steps 2] [--consensus 8] [--resample each|once] [--draws 16] [--fp16]
+        [--keep-teacher-default]
 
 The student starts as a copy of the teacher's noise net; the encoder and the noise net stay
 frozen (the encoder's observations of ``--draws`` point resamplings of every demonstration step
@@ -14,8 +15,11 @@ step of the teacher to t_lo and trains the student's clean estimate at t_hi to e
 target net's at t_lo (the chunk itself at t_lo = 0: the boundary condition); the target net
 is an EMA of the student (``--target-decay``). The checkpoint written holds the teacher whole
 plus the consistency net (``consistency: true``), its default sampler consistency with
-``--sampler-steps`` passes and ``--consensus`` chunks; ``?sampler=ddpm`` still runs the
-teacher. CKPT_DIR/distill_log.csv: step, loss, seconds.
+``--sampler-steps`` passes and ``--consensus`` chunks (``--resample once``: the K chunks
+conditioned on one encoded resampling); ``?sampler=ddpm`` still runs the teacher.
+``--keep-teacher-default``: the checkpoint samples as its teacher did unless a spec asks for
+``?sampler=consistency`` (how models/compact ships it: the distilled net is its fast option).
+CKPT_DIR/distill_log.csv: step, loss, seconds.
 """
 from __future__ import annotations
 
@@ -91,15 +95,20 @@ def distill(teacher_dir: Path, data: Path, out: Path, steps: int = 3000, batch: 
             lr: float = 1e-4, skip: int = 5, t_max: int = 95, target_decay: float = 0.95,
             sampler_steps: int = 2, consensus: int | None = None, seed: int = 0,
             draws: int = 16, pairs_count: int = 16384, teacher_steps: int = 20,
-            init_from: Path | None = None, progress: bool = True) -> dict:
+            init_from: Path | None = None, progress: bool = True,
+            resample: str | None = None, fp16: bool = False,
+            keep_teacher_default: bool = False) -> dict:
     teacher, meta = load_checkpoint(teacher_dir)
     cfg = teacher.cfg
     if cfg.kind != "diffusion":
         raise ValueError(f"{teacher_dir}: a diffusion checkpoint is needed, got {cfg.kind}")
     torch.manual_seed(seed)
-    student_cfg = dataclasses.replace(cfg, consistency=True, consistency_t_max=t_max,
-                                      sampler="consistency", inference_steps=sampler_steps,
-                                      consensus=consensus or cfg.consensus)
+    student_cfg = dataclasses.replace(cfg, consistency=True, consistency_t_max=t_max)
+    if not keep_teacher_default:
+        student_cfg = dataclasses.replace(
+            student_cfg, sampler="consistency", inference_steps=sampler_steps,
+            consensus=consensus or cfg.consensus,
+            consensus_resample=resample or cfg.consensus_resample)
     student_cfg.check("policy")
     policy = build_policy(student_cfg, teacher.normalizer)
     missing = policy.load_state_dict(teacher.state_dict(), strict=False).missing_keys
@@ -174,7 +183,7 @@ def distill(teacher_dir: Path, data: Path, out: Path, steps: int = 3000, batch: 
                "lr": lr, "skip": skip, "t_max": t_max, "target_decay": target_decay,
                "final_loss": float(np.mean(losses[-50:])),
                "seconds": time.perf_counter() - t0}
-    save_checkpoint(out, policy, meta={**meta, "distill": summary})
+    save_checkpoint(out, policy, meta={**meta, "distill": summary}, fp16=fp16)
     return summary
 
 
@@ -192,6 +201,12 @@ def main(argv=None) -> None:
     parser.add_argument("--sampler-steps", type=int, default=2,
                         help="the written checkpoint's default consistency passes")
     parser.add_argument("--consensus", type=int, help="its default consensus (the teacher's)")
+    parser.add_argument("--resample", choices=("each", "once"),
+                        help="its default consensus_resample (the teacher's)")
+    parser.add_argument("--fp16", action="store_true",
+                        help="store the weights as float16 (as models/ ships them)")
+    parser.add_argument("--keep-teacher-default", action="store_true",
+                        help="sample as the teacher by default (the net: ?sampler=consistency)")
     parser.add_argument("--draws", type=int, default=16,
                         help="point resamplings of each demonstration step encoded")
     parser.add_argument("--pairs", type=int, default=16384,
@@ -207,7 +222,8 @@ def main(argv=None) -> None:
     summary = distill(args.teacher, args.data, args.out, args.steps, args.batch, args.lr,
                       args.skip, args.t_max, args.target_decay, args.sampler_steps,
                       args.consensus, args.seed, args.draws, args.pairs, args.teacher_steps,
-                      args.init_from)
+                      args.init_from, resample=args.resample, fp16=args.fp16,
+                      keep_teacher_default=args.keep_teacher_default)
     print(f"wrote {args.out}: final loss {summary['final_loss']:.5f} after {summary['steps']} "
           f"steps ({summary['seconds'] / 60:.1f} min)")
 

@@ -13,6 +13,10 @@
                           K chunks sampled in one batch, the densest one executed
                           (checkpoint_predictor.py; default: config.json's
                           policy.consensus); combines with sampler/steps
+  <checkpoint dir>?consensus=K&resample=once
+                          the clouds resampled and encoded once, the K chunks differing in
+                          their noise alone (default: config.json's policy.consensus_resample,
+                          each: every chunk its own resampling, K encodings)
   <checkpoint dir>?consensus=K&pick=mode_mean
                           the mean of the densest chunk and its nearest others executed
   <act checkpoint>?latent=prior[&consensus=K]
@@ -30,7 +34,7 @@ from sculpt_core.cell_config import CellConfig, load_cell
 from sculpt_core.paths import model_path
 
 
-SPEC_OPTIONS = ("sampler", "steps", "consensus", "pick", "latent", "ensemble")
+SPEC_OPTIONS = ("sampler", "steps", "consensus", "pick", "latent", "resample", "ensemble")
 
 
 def split_spec_options(spec: str) -> tuple[str, dict]:

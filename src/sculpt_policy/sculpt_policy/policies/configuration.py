@@ -16,6 +16,7 @@ FIRST_PREVIOUS = ("home", "zeros")
 GOAL_ENCODERS = ("shared", "separate")
 OBSERVATIONS = ("cloud", "image")
 CONSENSUS_PICKS = ("densest", "mode_mean")
+RESAMPLES = ("each", "once")      # consensus: each chunk its own point resampling, or one
 LATENTS = ("zero", "prior")       # ACT's style latent at inference
 
 
@@ -33,6 +34,7 @@ class Sampling:
     consensus: int = 1               # chunks sampled per prediction (the densest executed)
     pick: str = "densest"            # densest | mode_mean
     latent: str = "zero"             # ACT: z = 0 (the paper's) or drawn from the prior
+    resample: str = "each"           # consensus: clouds resampled (and encoded) per chunk or once
 
     @property
     def name(self) -> str:
@@ -71,11 +73,13 @@ class PolicyConfig:
 
     def sampling(self, sampler: str | None = None, steps: int | None = None,
                  consensus: int | None = None, pick: str = "densest",
-                 latent: str | None = None, where: str = "policy") -> Sampling:
+                 latent: str | None = None, resample: str | None = None,
+                 where: str = "policy") -> Sampling:
         """The inference options with a spec's overrides, validated against this model
         (PolicyConfigError naming ``where``). A kind that decodes one chunk deterministically
         takes none."""
         _no_latent(latent, self.kind, where)
+        _check_resample(resample, where)
         if sampler is not None or steps not in (None, 1):      # steps=1: its one pass
             raise PolicyConfigError(f"{where}: the {self.kind} policy has no sampler "
                                     "(sampler/steps apply to diffusion checkpoints)")
@@ -103,6 +107,15 @@ def _no_latent(latent, kind: str, where: str) -> None:
     if latent is not None:
         raise PolicyConfigError(f"{where}: latent applies to ACT checkpoints (the {kind} "
                                 "policy has no style latent)")
+
+
+def _check_resample(resample, where: str, default: str = "each") -> str:
+    if resample is None:
+        return default
+    if resample not in RESAMPLES:
+        raise PolicyConfigError(f"{where}: resample must be one of {RESAMPLES}, got "
+                                f"{resample!r}")
+    return resample
 
 
 def _check_pick(pick, where: str) -> str:

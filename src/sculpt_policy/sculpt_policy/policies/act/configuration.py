@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from sculpt_core.schema import setting
 
 from ..configuration import (LATENTS, PolicyConfig, PolicyConfigError, Sampling,
-                             _check_consensus, _check_pick)
+                             _check_consensus, _check_pick, _check_resample)
 
 CVAE_INPUTS = ("actions", "observation")
 
@@ -28,7 +28,8 @@ class ACTConfig(PolicyConfig):
 
     def sampling(self, sampler: str | None = None, steps: int | None = None,
                  consensus: int | None = None, pick: str = "densest",
-                 latent: str | None = None, where: str = "policy") -> Sampling:
+                 latent: str | None = None, resample: str | None = None,
+                 where: str = "policy") -> Sampling:
         """One deterministic decode with z = 0 (the paper's ACT), or ``latent=prior``: z drawn
         from the CVAE's prior N(0, I), one per chunk, so ``consensus=K`` decodes K styles and
         executes the densest (as the diffusion policy picks among its samples)."""
@@ -44,4 +45,4 @@ class ACTConfig(PolicyConfig):
                                     "every chunk is the same decode)")
         if _check_pick(pick, where) != "densest" and k == 1:
             raise PolicyConfigError(f"{where}: pick={pick} needs consensus=K (and latent=prior)")
-        return Sampling(None, None, k, pick, latent)
+        return Sampling(None, None, k, pick, latent, _check_resample(resample, where))

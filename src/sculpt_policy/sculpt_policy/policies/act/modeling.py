@@ -78,8 +78,8 @@ class ACTPolicy(nn.Module):
 
     @torch.no_grad()
     def sample(self, state, goal, prev_norm, generator=None, sampler=None, steps=None,
-               latent="zero"):
-        obs = self._obs_tokens(state, goal, prev_norm)
+               latent="zero", copies: int = 1):
+        obs = self._obs_tokens(state, goal, prev_norm).repeat_interleave(copies, dim=0)
         shape = (obs.shape[0], self.cfg.latent_dim)
         z = torch.zeros(shape, device=obs.device) if latent == "zero" else \
             torch.randn(shape, generator=generator).to(obs.device)

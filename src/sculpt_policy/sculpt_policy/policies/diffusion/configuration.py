@@ -7,8 +7,8 @@ from dataclasses import dataclass
 
 from sculpt_core.schema import IntList, setting
 
-from ..configuration import (PolicyConfig, PolicyConfigError, Sampling, _check_consensus,
-                             _check_pick, _no_latent)
+from ..configuration import (RESAMPLES, PolicyConfig, PolicyConfigError, Sampling,
+                             _check_consensus, _check_pick, _check_resample, _no_latent)
 
 SAMPLERS = ("ddpm", "ddim", "consistency")
 
@@ -35,6 +35,9 @@ class DiffusionConfig(PolicyConfig):
     consensus: int = setting(1, minimum=1, description=(
         "chunks sampled per prediction in one batch, the one in the densest mode executed "
         "(1: the paper's one sample)"))
+    consensus_resample: str = setting("each", choices=RESAMPLES, description=(
+        "consensus: each chunk conditioned on its own resampling of the clouds (each: K "
+        "encodings) or all on one (once: one encoding, the chunks differ in their noise)"))
 
     def check(self, key: str) -> None:
         if self.inference_steps > self.train_steps:
@@ -49,7 +52,8 @@ class DiffusionConfig(PolicyConfig):
 
     def sampling(self, sampler: str | None = None, steps: int | None = None,
                  consensus: int | None = None, pick: str = "densest",
-                 latent: str | None = None, where: str = "policy") -> Sampling:
+                 latent: str | None = None, resample: str | None = None,
+                 where: str = "policy") -> Sampling:
         _no_latent(latent, self.kind, where)
         if sampler is not None and sampler not in SAMPLERS:
             raise PolicyConfigError(f"{where}: sampler must be one of {SAMPLERS}, got "
@@ -73,4 +77,5 @@ class DiffusionConfig(PolicyConfig):
                                         f"model's {self.train_steps} train steps")
         run = self.train_steps if effective == "ddpm" else (steps or self.inference_steps)
         k = self.consensus if consensus is None else _check_consensus(consensus, where)
-        return Sampling(effective, run, k, _check_pick(pick, where))
+        return Sampling(effective, run, k, _check_pick(pick, where),
+                        resample=_check_resample(resample, where, self.consensus_resample))

@@ -55,9 +55,11 @@ class SculptDiffPolicy(nn.Module):
         return self.loss(state, goal, prev_norm, actions_norm, generator)
 
     @torch.no_grad()
-    def sample(self, state, goal, prev_norm, generator=None, sampler=None, steps=None):
-        """Normalised action chunks (B, H, 6)."""
-        obs = self.observation(state, goal, prev_norm)
+    def sample(self, state, goal, prev_norm, generator=None, sampler=None, steps=None,
+               copies: int = 1):
+        """Normalised action chunks (B x copies, H, 6): ``copies`` chunks per observation,
+        which is encoded once."""
+        obs = self.observation(state, goal, prev_norm).repeat_interleave(copies, dim=0)
         shape = (obs.shape[0], self.cfg.horizon, ACTION_DIM)
         sampler = sampler or self.cfg.sampler
         if sampler == "consistency":

@@ -92,10 +92,12 @@ class NoiseSchedule:
         return x
 
     def consistency_x0(self, model, x, t: torch.Tensor, cond) -> torch.Tensor:
-        """A consistency net's clean chunk from x at steps t (B,): its output read as noise
-        through the DDPM x0 formula (unclipped: training differentiates it)."""
+        """A consistency net's clean chunk from x at steps t (B,): its output read as the
+        velocity v, x0 = sqrt(ab) x - sqrt(1 - ab) v (unclipped: training differentiates it).
+        Read as noise instead, x0 = (x - sqrt(1 - ab) eps) / sqrt(ab) multiplies the output's
+        error by 1 / sqrt(ab), 16 at t = 95: the one-pass map learnt slowly (levers.md)."""
         ab = self.alpha_bar.to(x.device)[t].to(x.dtype).view(-1, *[1] * (x.dim() - 1))
-        return self.x0_unclipped(x, model(x, t, cond).to(x.dtype), ab)
+        return ab.sqrt() * x - (1 - ab).sqrt() * model(x, t, cond).to(x.dtype)
 
     def consistency_steps(self, steps: int, t_max: int) -> list[int]:
         """The diffusion steps of a ``steps``-pass consistency sample: t_max, then evenly
