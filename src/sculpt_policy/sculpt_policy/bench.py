@@ -140,18 +140,19 @@ def service_comparison(checkpoint: Path, runs: int) -> None:
     """The checkpoint's default beside DDPM-100 x 8 (the paper's sampler with consensus), DDIM-8
     x 8, the consistency net's one pass x 16 (a distilled checkpoint) and its single pass
     (``steps=1&consensus=1``), through the service on one torch thread."""
+    default = CheckpointPredictor(checkpoint)
     served = {"default": str(checkpoint),
               # the paper's sampler with consensus as it was the default: K resamplings
               "ddpm-100 x8": f"{checkpoint}?sampler=ddpm&consensus=8&resample=each",
               # the few-step DDIM nearest DDPM-100's closed-loop CD (levers.md)
               "ddim-8 x8": f"{checkpoint}?sampler=ddim&steps=8&consensus=8&resample=each",
               "single pass": f"{checkpoint}?steps=1&consensus=1"}
-    if CheckpointPredictor(checkpoint).policy.cfg.consistency:
+    if default.policy.cfg.consistency:
         served["consistency-1 x16"] = (f"{checkpoint}?sampler=consistency&steps=1&consensus=16"
                                        "&resample=once")        # the fast one (levers.md)
     figures = service_latency(served, runs, threads=1)
     single = np.median(figures["single pass"][0])
-    name = CheckpointPredictor(checkpoint).sampling
+    name = default.sampling
     for key, (times, inside) in figures.items():
         label = f"default ({name.name} x{name.consensus})" if key == "default" else key
         print(f"{checkpoint.name} via /sculpt/predict_grasps, 1 torch thread, {label:28s}: "

@@ -32,12 +32,8 @@ class NoiseSchedule:
         ab = self.alpha_bar.to(x0.device)[t].to(x0.dtype).view(-1, *[1] * (x0.dim() - 1))
         return ab.sqrt() * x0 + (1 - ab).sqrt() * noise
 
-    @staticmethod
-    def x0_unclipped(x, eps, ab):
-        return (x - (1 - ab).sqrt() * eps) / ab.sqrt()
-
     def _x0(self, x, eps, ab):
-        x0 = self.x0_unclipped(x, eps, ab)
+        x0 = (x - (1 - ab).sqrt() * eps) / ab.sqrt()
         return x0.clamp(-self.clip, self.clip) if self.clip else x0
 
     def ddim_step(self, x, eps, ab, ab_prev):
