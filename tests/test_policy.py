@@ -81,6 +81,30 @@ def test_consistency_net_output_is_read_as_velocity():
     assert float((at_zero - x0[:1]).abs().max()) < 0.03
 
 
+def test_refine_renoises_the_chunk_and_denoises_it_with_ddim_passes():
+    """refine(x0, t, steps): x0 noised to step t with the generator's draw, then ``steps``
+    DDIM passes (t, then evenly down) into the clipped x0 estimate. A net that returns the
+    true noise of its input gives x0 back (clipped to +-1) whatever t and steps; its first
+    input is sqrt(ab) x0 + sqrt(1 - ab) z at step t."""
+    s = NoiseSchedule(100)
+    ab_all = s.alpha_bar.float()
+    x0 = torch.rand(3, 4, 6, generator=torch.Generator().manual_seed(0)) * 2.4 - 1.2
+    target = x0.clamp(-1, 1)
+    for t, steps, visited in ((1, 1, [1]), (5, 1, [5]), (40, 4, [40, 30, 20, 10])):
+        z = torch.randn(x0.shape, generator=torch.Generator().manual_seed(7))
+        seen = []
+
+        def oracle(x, tt, cond):
+            seen.append((x.clone(), int(tt[0]), cond))
+            ab = ab_all[tt].view(-1, 1, 1)
+            return (x - ab.sqrt() * target) / (1 - ab).sqrt()
+        out = s.refine(oracle, x0, t, "obs", torch.Generator().manual_seed(7), steps)
+        np.testing.assert_allclose(out, target, atol=1e-5)
+        assert [step for _, step, _ in seen] == visited and {c for *_, c in seen} == {"obs"}
+        first = ab_all[t].sqrt() * x0 + (1 - ab_all[t]).sqrt() * z
+        np.testing.assert_allclose(seen[0][0], first, atol=1e-6)
+
+
 def test_normalizer_round_trip_and_constant_dims():
     data = np.array([[0.5, 1.0, 3.0], [0.7, 1.0, 5.0]])
     n = MinMaxNormalizer.fit(data)

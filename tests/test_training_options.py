@@ -17,6 +17,7 @@ from sculpt_policy.normalizer import (OFFICIAL_HIGH, OFFICIAL_LOW, MinMaxNormali
                                       check_within, official_normalizer)
 from sculpt_policy.pointbert import PointBERT, load_pointbert_checkpoint, map_pointbert_keys
 from sculpt_policy.policies import PolicyConfigError, build_policy, config_from_dict
+from sculpt_policy.policies.configuration import Sampling
 from sculpt_policy.registry import make_predictor, split_spec_options
 from sculpt_policy.train import main as train_main
 from sculpt_policy.train import make_normalizer
@@ -383,10 +384,14 @@ def test_consensus_is_the_checkpoints_default_and_a_spec_overrides_it(tmp_path):
         with pytest.raises(PolicyConfigError,
                            match="policy.consensus: (must be >= 1|expected an integer)"):
             config_from_dict(dict(TINY, consensus=bad))
-    # The shipped multi-goal checkpoint runs what sculpt-train writes from compact.yaml.
+    # The shipped multi-goal checkpoint runs what sculpt-train writes from compact.yaml; its
+    # fast option (README) is the distilled net's one pass x 16, refined by the teacher.
     shipped = load_config("policy/compact.yaml")["policy"]["consensus"]
     assert shipped == 8
     assert make_predictor("models/compact").consensus == shipped
+    fast = "sampler=consistency&steps=1&consensus=16&resample=once&refine=10&refine_steps=2"
+    assert make_predictor(f"models/compact?{fast}").sampling == Sampling(
+        "consistency", 1, 16, resample="once", refine=10, refine_steps=2)
 
 
 # --- sculpt-train with both options, a few real steps -------------------------------------
@@ -497,6 +502,18 @@ def test_sculpt_train_init_from_fine_tunes_in_the_source_checkpoints_ranges(tmp_
     assert meta["init_from"] == {"path": str(tmp_path / "source"), "step": 3}
     assert meta["normalizer"] == "init_from"
     assert tuned.cfg.name == "line_only" and tuned.cfg.sampler == "ddpm"
+    # From a distilled checkpoint (as single_cone from models/compact): its teacher's
+    # weights, the consistency net left out.
+    from sculpt_policy.distill import distill
+    distill(tmp_path / "source", data, tmp_path / "distilled", steps=1, batch=4, skip=5,
+            t_max=15, draws=1, pairs_count=4, teacher_steps=4, progress=False, refine=2)
+    train_main(base + ["--out", str(tmp_path / "from_distilled"), "--init-from",
+                       str(tmp_path / "distilled"), "--set", "train.lr=0.0"])
+    from_distilled, _ = load_checkpoint(tmp_path / "from_distilled")
+    assert from_distilled.consistency_net is None and from_distilled.cfg.refine == 0
+    distilled_parameters = dict(from_distilled.named_parameters())
+    for key, value in source.named_parameters():
+        torch.testing.assert_close(distilled_parameters[key], value)
     # A config whose weights would mean something else stops before training, naming it.
     with pytest.raises(ValueError, match=r"differs from 'tiny' in horizon \(4 vs 8\)"):
         train_main(base + ["--out", str(tmp_path / "h8"), "--init-from", str(tmp_path / "source"),
@@ -614,6 +631,39 @@ def test_distilled_consistency_net_answers_in_one_pass_and_keeps_its_teacher(tmp
     assert calls == {"consistency": 0, "noise": 5}
     assert passes(f"{tmp_path / 'kept'}?sampler=consistency&steps=1&consensus=3&"
                   "resample=once")[1] == {"consistency": 1, "noise": 0}
+    # refine=T: the executed chunk through one noise-net pass at step T, on its observation.
+    refined, calls = passes(f"{out}?steps=1&consensus=4&resample=once&refine=3")
+    assert calls == {"consistency": 1, "noise": 1}
+    assert refined.sampler_name == "consistency-1 refine-3/1" and refined.sampling.refine == 3
+    state = np.random.default_rng(1).normal(0, 0.01, (300, 3)) + [0.63, 0.0, 0.13]
+    plain = make_predictor(f"{out}?steps=1&consensus=4&resample=once")
+    assert not np.allclose(refined.predict(state, state, None, seed=3).chunk,
+                           plain.predict(state, state, None, seed=3).chunk)
+    # As a checkpoint's default (sculpt-distill --refine): with its own sampler and steps
+    # only, so steps=1&consensus=1 stays one pass.
+    default_refined = distill(teacher, tmp_path / "data", tmp_path / "refined", steps=2,
+                              batch=8, skip=5, t_max=15, sampler_steps=1, consensus=3,
+                              draws=2, pairs_count=8, teacher_steps=4, progress=False, refine=2)
+    assert default_refined["steps"] == 2
+    assert passes(str(tmp_path / "refined"))[1] == {"consistency": 1, "noise": 1}
+    assert passes(f"{tmp_path / 'refined'}?steps=1&consensus=1")[1] == \
+        {"consistency": 1, "noise": 0}
+    assert passes(f"{out}?steps=1&consensus=2&refine=6&refine_steps=3")[1] == \
+        {"consistency": 1, "noise": 3}
+    for option, message in {"refine=20": "refine must be a diffusion step 0 .. 19",
+                            "refine=2&refine_steps=3": r"refine_steps must be 1 \.\. refine",
+                            "refine_steps=0": "refine_steps must be a whole number",
+                            "refine=-1": "refine must be a diffusion step >= 0",
+                            "refine=x": "refine must be a diffusion step >= 0"}.items():
+        with pytest.raises(ValueError, match=message):
+            make_predictor(f"{out}?{option}")
+    act = {**tiny.TINY_ACT, "encoder": TINY["encoder"]}
+    act_path = save_checkpoint(tmp_path / "act", build_policy(config_from_dict(act),
+                                                              official_normalizer()))
+    with pytest.raises(ValueError, match="refine applies to diffusion checkpoints"):
+        make_predictor(f"{act_path}?refine=3")
+    with pytest.raises(PolicyConfigError, match="policy.refine: below train_steps"):
+        config_from_dict({**TINY, "refine": 20})
     from safetensors import safe_open
     with safe_open(tmp_path / "kept" / "model.safetensors", "pt") as weights:
         assert {weights.get_tensor(k).dtype for k in weights.keys()

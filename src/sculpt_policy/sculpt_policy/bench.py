@@ -7,8 +7,9 @@
   its DDIM-8, and in the same run the reference path (paper preset, 100 DDPM steps, fp32);
   the ratio paper-DDIM vs reference;
 - through the ROS service from a client process, the server on one torch thread: compact's
-  default beside DDPM-100 x 8, DDIM-8 x 8, its distilled consistency net's one pass x 16 (when
-  it has one) and its single pass (``?steps=1&consensus=1``), as ratios;
+  default beside DDPM-100 x 8, DDIM-8 x 8, its distilled consistency net's one pass x 16 and
+  that pass refined by two noise-net passes (when it has one) and its single pass
+  (``?steps=1&consensus=1``), as ratios;
 - training throughput (samples/s) of both presets on this CPU.
 Weights: models/compact if present, else random (timing does not depend on them).
 """
@@ -138,7 +139,8 @@ def service_latency(served: dict[str, str], runs: int, threads: int = 1
 
 def service_comparison(checkpoint: Path, runs: int) -> None:
     """The checkpoint's default beside DDPM-100 x 8 (the paper's sampler with consensus), DDIM-8
-    x 8, the consistency net's one pass x 16 (a distilled checkpoint) and its single pass
+    x 8, the consistency net's one pass x 16, unrefined and refined (a distilled checkpoint),
+    and its single pass
     (``steps=1&consensus=1``), through the service on one torch thread."""
     default = CheckpointPredictor(checkpoint)
     served = {"default": str(checkpoint),
@@ -148,8 +150,10 @@ def service_comparison(checkpoint: Path, runs: int) -> None:
               "ddim-8 x8": f"{checkpoint}?sampler=ddim&steps=8&consensus=8&resample=each",
               "single pass": f"{checkpoint}?steps=1&consensus=1"}
     if default.policy.cfg.consistency:
-        served["consistency-1 x16"] = (f"{checkpoint}?sampler=consistency&steps=1&consensus=16"
-                                       "&resample=once")        # the fast one (levers.md)
+        fast = f"{checkpoint}?sampler=consistency&steps=1&consensus=16&resample=once"
+        served["consistency-1 x16"] = fast
+        # the fast option (README): the executed chunk refined by two teacher passes
+        served["consistency-1 x16 refined"] = f"{fast}&refine=10&refine_steps=2"
     figures = service_latency(served, runs, threads=1)
     single = np.median(figures["single pass"][0])
     name = default.sampling

@@ -9,7 +9,9 @@ summed distance to its (K - 1) // 2 nearest others, in the model's normalised ac
 Not the medoid (least distance to all others): between two modes of a multimodal expert that
 is the in-between sample (measured worse than one sample: docs/eval/levers.md).
 ``pick=mode_mean`` executes the mean of that chunk and those nearest others that lie in its
-mode (densest_mode) instead; ``densest`` (default) executes the chunk itself.
+mode (densest_mode) instead; ``densest`` (default) executes the chunk itself. ``refine=T``
+(diffusion) then re-noises the executed chunk to step T and denoises it with ``refine_steps``
+DDIM passes of the noise net (NoiseSchedule.refine).
 """
 from __future__ import annotations
 
@@ -45,20 +47,21 @@ class CheckpointPredictor:
     def __init__(self, checkpoint, device="cpu", sampler: str | None = None,
                  steps: int | None = None, bf16: bool = False, consensus: int | None = None,
                  pick: str = "densest", latent: str | None = None,
-                 resample: str | None = None):
+                 resample: str | None = None, refine: int | None = None,
+                 refine_steps: int | None = None):
         self.policy, self.meta = load_checkpoint(checkpoint, device)
         cfg = self.policy.cfg
         self.name = f"{cfg.kind}:{cfg.name}"
         self.device = torch.device(device)
-        self.sampling = cfg.sampling(sampler, steps, consensus, pick, latent, resample,
-                                     where=str(checkpoint))
+        self.sampling = cfg.sampling(sampler, steps, consensus, pick, latent, resample, refine,
+                                     refine_steps, where=str(checkpoint))
         self.bf16 = bf16
         self.num_points = cfg.num_points
 
     def with_sampling(self, **overrides) -> "CheckpointPredictor":
         """This checkpoint sampling otherwise (``sampler``, ``steps``, ``consensus``, ``pick``,
-        ``latent``, ``resample`` over its config's; the loaded model shared, the options
-        validated)."""
+        ``latent``, ``resample``, ``refine``, ``refine_steps`` over its config's; the loaded
+        model shared, the options validated)."""
         other = copy.copy(self)
         other.sampling = self.policy.cfg.sampling(**overrides, where=self.name)
         return other
@@ -87,17 +90,20 @@ class CheckpointPredictor:
         g = torch.from_numpy(np.stack([resample(goal, self.num_points, rng)
                                        for _ in range(clouds)])).to(self.device)
         prev = torch.from_numpy(self.policy.normalise_previous(previous).astype(np.float32))
-        latent = {"latent": "prior"} if self.sampling.latent == "prior" else {}   # ACT's
+        options = {"latent": "prior"} if self.sampling.latent == "prior" else {}   # ACT's
+        if self.sampling.refine:                                                    # diffusion's
+            options["return_obs"] = True
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
             out = self.policy.sample(s, g, prev[None].expand(clouds, -1).to(self.device), gen,
                                      self.sampling.sampler, self.sampling.steps,
-                                     copies=k // clouds, **latent)
-        if k == 1:
-            best = out[0]
-        elif self.sampling.pick == "mode_mean":
-            best = out[densest_mode(out)].mean(dim=0)
-        else:
-            best = out[densest_index(out)]
+                                     copies=k // clouds, **options)
+            if self.sampling.refine:
+                out, obs = out
+            mode = densest_mode(out) if k > 1 else torch.zeros(1, dtype=torch.long)
+            best = out[mode].mean(dim=0) if self.sampling.pick == "mode_mean" else out[mode[0]]
+            if self.sampling.refine:
+                best = self.policy.refine(best[None], obs[mode[:1]], self.sampling.refine,
+                                          gen, self.sampling.refine_steps)[0]
         chunk = self.policy.normalizer.denormalize(best.float().cpu().numpy().astype(np.float64))
         chunk[:, 5] = best[:, 5].float().cpu().numpy()
         grasps, done = split_chunk(chunk)

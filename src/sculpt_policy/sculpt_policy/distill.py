@@ -97,7 +97,8 @@ def distill(teacher_dir: Path, data: Path, out: Path, steps: int = 3000, batch: 
             draws: int = 16, pairs_count: int = 16384, teacher_steps: int = 20,
             init_from: Path | None = None, progress: bool = True,
             resample: str | None = None, fp16: bool = False,
-            keep_teacher_default: bool = False) -> dict:
+            keep_teacher_default: bool = False, refine: int = 0,
+            refine_steps: int = 1) -> dict:
     teacher, meta = load_checkpoint(teacher_dir)
     cfg = teacher.cfg
     if cfg.kind != "diffusion":
@@ -108,7 +109,8 @@ def distill(teacher_dir: Path, data: Path, out: Path, steps: int = 3000, batch: 
         student_cfg = dataclasses.replace(
             student_cfg, sampler="consistency", inference_steps=sampler_steps,
             consensus=consensus or cfg.consensus,
-            consensus_resample=resample or cfg.consensus_resample)
+            consensus_resample=resample or cfg.consensus_resample, refine=refine,
+            refine_steps=refine_steps)
     student_cfg.check("policy")
     policy = build_policy(student_cfg, teacher.normalizer)
     missing = policy.load_state_dict(teacher.state_dict(), strict=False).missing_keys
@@ -205,6 +207,11 @@ def main(argv=None) -> None:
                         help="its default consensus_resample (the teacher's)")
     parser.add_argument("--fp16", action="store_true",
                         help="store the weights as float16 (as models/ ships them)")
+    parser.add_argument("--refine", type=int, default=0,
+                        help="its default refine: the executed chunk re-noised to this step "
+                             "and denoised by the teacher (0: none)")
+    parser.add_argument("--refine-steps", type=int, default=1,
+                        help="its default refine_steps: the teacher's DDIM passes of refine")
     parser.add_argument("--keep-teacher-default", action="store_true",
                         help="sample as the teacher by default (the net: ?sampler=consistency)")
     parser.add_argument("--draws", type=int, default=16,
@@ -223,7 +230,8 @@ def main(argv=None) -> None:
                       args.skip, args.t_max, args.target_decay, args.sampler_steps,
                       args.consensus, args.seed, args.draws, args.pairs, args.teacher_steps,
                       args.init_from, resample=args.resample, fp16=args.fp16,
-                      keep_teacher_default=args.keep_teacher_default)
+                      keep_teacher_default=args.keep_teacher_default, refine=args.refine,
+                      refine_steps=args.refine_steps)
     print(f"wrote {args.out}: final loss {summary['final_loss']:.5f} after {summary['steps']} "
           f"steps ({summary['seconds'] / 60:.1f} min)")
 

@@ -19,6 +19,10 @@
                           each: every chunk its own resampling, K encodings)
   <checkpoint dir>?consensus=K&pick=mode_mean
                           the mean of the densest chunk and its nearest others executed
+  <checkpoint dir>?refine=T[&refine_steps=N]
+                          the executed chunk re-noised to diffusion step T and denoised by N
+                          DDIM passes of the noise net (default 1; after a consistency pass:
+                          the noise net's detail on the consistency net's mode)
   <act checkpoint>?latent=prior[&consensus=K]
                           ACT's style latent drawn from its prior (default zero, the paper's);
                           with consensus, K styles decoded and the densest executed
@@ -34,7 +38,8 @@ from sculpt_core.cell_config import CellConfig, load_cell
 from sculpt_core.paths import model_path
 
 
-SPEC_OPTIONS = ("sampler", "steps", "consensus", "pick", "latent", "resample", "ensemble")
+SPEC_OPTIONS = ("sampler", "steps", "consensus", "pick", "latent", "resample", "refine",
+                "refine_steps", "ensemble")
 
 
 def split_spec_options(spec: str) -> tuple[str, dict]:
@@ -51,9 +56,14 @@ def split_spec_options(spec: str) -> tuple[str, dict]:
                              f"{'=..., '.join(SPEC_OPTIONS)}=...")
         if key in options:
             raise ValueError(f"policy {spec!r}: option {key!r} given twice")
-        if key in ("steps", "consensus"):
+        if key in ("steps", "consensus", "refine_steps"):
             if not value.isdigit() or int(value) < 1:
                 raise ValueError(f"policy {spec!r}: {key} must be a whole number >= 1, "
+                                 f"got {value!r}")
+            options[key] = int(value)
+        elif key == "refine":
+            if not value.isdigit():
+                raise ValueError(f"policy {spec!r}: refine must be a diffusion step >= 0, "
                                  f"got {value!r}")
             options[key] = int(value)
         elif key == "ensemble":

@@ -277,8 +277,10 @@ def train(cfg: dict | Preset, data_dir, out_dir, device="auto", resume=False, pr
             "samples_per_s": (step - start) * batch / max(seconds, 1e-9)}
 
 
-# Fields that change only how a policy samples, not what its weights mean.
-_SAMPLING_FIELDS = ("name", "sampler", "inference_steps", "consensus")
+# Fields that change only how a policy samples, not what its weights mean; a distilled
+# consistency net (sculpt-distill) is not fine-tuned: its weights are left out.
+_SAMPLING_FIELDS = ("name", "sampler", "inference_steps", "consensus", "consensus_resample",
+                    "refine", "refine_steps", "consistency", "consistency_t_max")
 
 
 def read_init_checkpoint(path, pcfg: PolicyConfig) -> tuple[dict, MinMaxNormalizer, dict]:
@@ -299,8 +301,10 @@ def read_init_checkpoint(path, pcfg: PolicyConfig) -> tuple[dict, MinMaxNormaliz
         raise ValueError(f"--init-from {path}: its policy differs from {pcfg.name!r} in "
                          + ", ".join(f"{k} ({source.get(k)!r} vs {wanted.get(k)!r})"
                                      for k in differ))
+    weights = {k: v for k, v in load_file(path / "model.safetensors").items()
+               if not k.startswith("consistency_net.")}
     return ({"path": str(path), "step": doc.get("meta", {}).get("step")},
-            MinMaxNormalizer.from_dict(doc["normalizer"]), load_file(path / "model.safetensors"))
+            MinMaxNormalizer.from_dict(doc["normalizer"]), weights)
 
 
 def make_normalizer(kind: str, demos, centre_xy, also_check=(), log=print,

@@ -35,10 +35,15 @@ class Sampling:
     pick: str = "densest"            # densest | mode_mean
     latent: str = "zero"             # ACT: z = 0 (the paper's) or drawn from the prior
     resample: str = "each"           # consensus: clouds resampled (and encoded) per chunk or once
+    refine: int = 0                  # diffusion: the executed chunk re-noised to this step and
+    refine_steps: int = 1            # denoised by this many noise-net passes (0: none)
 
     @property
     def name(self) -> str:
-        return f"{self.sampler}-{self.steps}" if self.sampler else "deterministic"
+        if not self.sampler:
+            return "deterministic"
+        refined = f" refine-{self.refine}/{self.refine_steps}" if self.refine else ""
+        return f"{self.sampler}-{self.steps}{refined}"
 
 
 @dataclass(frozen=True)
@@ -74,11 +79,13 @@ class PolicyConfig:
     def sampling(self, sampler: str | None = None, steps: int | None = None,
                  consensus: int | None = None, pick: str = "densest",
                  latent: str | None = None, resample: str | None = None,
+                 refine: int | None = None, refine_steps: int | None = None,
                  where: str = "policy") -> Sampling:
         """The inference options with a spec's overrides, validated against this model
         (PolicyConfigError naming ``where``). A kind that decodes one chunk deterministically
         takes none."""
         _no_latent(latent, self.kind, where)
+        _no_refine(refine, refine_steps, self.kind, where)
         _check_resample(resample, where)
         if sampler is not None or steps not in (None, 1):      # steps=1: its one pass
             raise PolicyConfigError(f"{where}: the {self.kind} policy has no sampler "
@@ -101,6 +108,12 @@ def _check_consensus(consensus, where: str) -> int:
         raise PolicyConfigError(f"{where}: consensus must be a whole number >= 1, got "
                                 f"{consensus!r}")
     return consensus
+
+
+def _no_refine(refine, refine_steps, kind: str, where: str) -> None:
+    if refine not in (None, 0) or refine_steps is not None:
+        raise PolicyConfigError(f"{where}: refine applies to diffusion checkpoints (the {kind} "
+                                "policy has no noise net)")
 
 
 def _no_latent(latent, kind: str, where: str) -> None:

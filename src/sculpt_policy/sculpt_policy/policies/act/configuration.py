@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from sculpt_core.schema import setting
 
 from ..configuration import (LATENTS, PolicyConfig, PolicyConfigError, Sampling,
-                             _check_consensus, _check_pick, _check_resample)
+                             _check_consensus, _check_pick, _check_resample, _no_refine)
 
 CVAE_INPUTS = ("actions", "observation")
 
@@ -29,10 +29,12 @@ class ACTConfig(PolicyConfig):
     def sampling(self, sampler: str | None = None, steps: int | None = None,
                  consensus: int | None = None, pick: str = "densest",
                  latent: str | None = None, resample: str | None = None,
+                 refine: int | None = None, refine_steps: int | None = None,
                  where: str = "policy") -> Sampling:
         """One deterministic decode with z = 0 (the paper's ACT), or ``latent=prior``: z drawn
         from the CVAE's prior N(0, I), one per chunk, so ``consensus=K`` decodes K styles and
         executes the densest (as the diffusion policy picks among its samples)."""
+        _no_refine(refine, refine_steps, self.kind, where)
         if sampler is not None or steps not in (None, 1):      # steps=1: its one pass
             raise PolicyConfigError(f"{where}: the act policy has no sampler (sampler/steps "
                                     "apply to diffusion checkpoints)")

@@ -38,6 +38,12 @@ class DiffusionConfig(PolicyConfig):
     consensus_resample: str = setting("each", choices=RESAMPLES, description=(
         "consensus: each chunk conditioned on its own resampling of the clouds (each: K "
         "encodings) or all on one (once: one encoding, the chunks differ in their noise)"))
+    refine: int = setting(0, minimum=0, description=(
+        "the executed chunk re-noised to this diffusion step and denoised by refine_steps "
+        "DDIM passes of the noise net (0: executed as sampled); applies to the default "
+        "sampler and steps, a spec that sets sampler or steps refines only with its own "
+        "refine=T"))
+    refine_steps: int = setting(1, minimum=1, description="noise-net passes of refine")
 
     def check(self, key: str) -> None:
         if self.inference_steps > self.train_steps:
@@ -49,12 +55,32 @@ class DiffusionConfig(PolicyConfig):
         if self.sampler == "consistency" and not self.consistency:
             raise PolicyConfigError(f"{key}.sampler: consistency needs a distilled "
                                     "consistency net (consistency: true, sculpt-distill)")
+        if self.refine >= self.train_steps:
+            raise PolicyConfigError(f"{key}.refine: below train_steps ({self.train_steps}), "
+                                    f"got {self.refine}")
+        if self.refine_steps > max(1, self.refine):
+            raise PolicyConfigError(f"{key}.refine_steps: at most refine ({self.refine}), got "
+                                    f"{self.refine_steps}")
 
     def sampling(self, sampler: str | None = None, steps: int | None = None,
                  consensus: int | None = None, pick: str = "densest",
                  latent: str | None = None, resample: str | None = None,
+                 refine: int | None = None, refine_steps: int | None = None,
                  where: str = "policy") -> Sampling:
         _no_latent(latent, self.kind, where)
+        own = sampler is None and steps is None     # the config's refine: its sampler's
+        if refine is None:
+            refine = self.refine if own else 0
+        elif isinstance(refine, bool) or not isinstance(refine, int) \
+                or not 0 <= refine < self.train_steps:
+            raise PolicyConfigError(f"{where}: refine must be a diffusion step 0 .. "
+                                    f"{self.train_steps - 1}, got {refine!r}")
+        if refine_steps is None:
+            refine_steps = self.refine_steps if own and refine == self.refine else 1
+        elif isinstance(refine_steps, bool) or not isinstance(refine_steps, int) \
+                or not 1 <= refine_steps <= max(1, refine):
+            raise PolicyConfigError(f"{where}: refine_steps must be 1 .. refine ({refine}), "
+                                    f"got {refine_steps!r}")
         if sampler is not None and sampler not in SAMPLERS:
             raise PolicyConfigError(f"{where}: sampler must be one of {SAMPLERS}, got "
                                     f"{sampler!r}")
@@ -78,4 +104,5 @@ class DiffusionConfig(PolicyConfig):
         run = self.train_steps if effective == "ddpm" else (steps or self.inference_steps)
         k = self.consensus if consensus is None else _check_consensus(consensus, where)
         return Sampling(effective, run, k, _check_pick(pick, where),
-                        resample=_check_resample(resample, where, self.consensus_resample))
+                        resample=_check_resample(resample, where, self.consensus_resample),
+                        refine=refine, refine_steps=refine_steps)

@@ -56,18 +56,27 @@ class SculptDiffPolicy(nn.Module):
 
     @torch.no_grad()
     def sample(self, state, goal, prev_norm, generator=None, sampler=None, steps=None,
-               copies: int = 1):
+               copies: int = 1, return_obs: bool = False):
         """Normalised action chunks (B x copies, H, 6): ``copies`` chunks per observation,
-        which is encoded once."""
+        which is encoded once; with ``return_obs`` also the observation of each chunk (for
+        ``refine``)."""
         obs = self.observation(state, goal, prev_norm).repeat_interleave(copies, dim=0)
         shape = (obs.shape[0], self.cfg.horizon, ACTION_DIM)
         sampler = sampler or self.cfg.sampler
         if sampler == "consistency":
-            return self.schedule.consistency_sample(
+            chunks = self.schedule.consistency_sample(
                 self.consistency_net, shape, obs, generator, steps or self.cfg.inference_steps,
                 self.cfg.consistency_t_max)
-        return self.schedule.sample(self.noise_net, shape, obs, generator, sampler,
-                                    steps or self.cfg.inference_steps)
+        else:
+            chunks = self.schedule.sample(self.noise_net, shape, obs, generator, sampler,
+                                          steps or self.cfg.inference_steps)
+        return (chunks, obs) if return_obs else chunks
+
+    @torch.no_grad()
+    def refine(self, chunks, obs, t: int, generator=None, steps: int = 1):
+        """Chunks (B, H, 6) re-noised to step t and denoised by ``steps`` noise-net passes
+        (NoiseSchedule.refine)."""
+        return self.schedule.refine(self.noise_net, chunks, t, obs, generator, steps)
 
     def normalise_previous(self, previous) -> np.ndarray:
         return normalise_previous(self.normalizer, previous, self.cfg.first_previous)

@@ -87,6 +87,25 @@ class NoiseSchedule:
                     x = mean
         return x
 
+    @torch.no_grad()
+    def refine(self, model, x0, t: int, cond, generator: torch.Generator | None = None,
+               steps: int = 1):
+        """x0 re-noised to step t and denoised by ``steps`` deterministic DDIM passes of the
+        noise net ``model`` (t, then evenly down, into 0): SDEdit at low noise, which keeps the
+        mode of a chunk that lies near the data (a consistency net's one-pass sample) and
+        gives it the noise net's own detail."""
+        z = torch.randn(x0.shape, generator=generator, device="cpu").to(x0.device)
+        ab_all = self.alpha_bar.to(x0.device).float()
+        x = ab_all[t].sqrt() * x0 + (1 - ab_all[t]).sqrt() * z
+        timesteps = [int(round(t * (1 - k / steps))) for k in range(steps)]
+        for i, step in enumerate(timesteps):
+            tt = torch.full((x0.shape[0],), step, device=x0.device, dtype=torch.long)
+            eps = model(x, tt, cond).float()
+            ab_prev = ab_all[timesteps[i + 1]] if i + 1 < len(timesteps) else None
+            if ab_prev is None:
+                return self._x0(x, eps, ab_all[step])
+            x = self.ddim_step(x, eps, ab_all[step], ab_prev)
+
     def consistency_x0(self, model, x, t: torch.Tensor, cond) -> torch.Tensor:
         """A consistency net's clean chunk from x at steps t (B,): its output read as the
         velocity v, x0 = sqrt(ab) x - sqrt(1 - ab) v (unclipped: training differentiates it).
