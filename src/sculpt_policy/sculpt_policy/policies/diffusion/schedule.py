@@ -63,28 +63,26 @@ class NoiseSchedule:
             timesteps = [k * stride for k in range(n - 1, -1, -1)]
         else:
             raise ValueError(f"sampler must be 'ddpm' or 'ddim', got {sampler!r}")
+        if sampler == "ddim":
+            return self._ddim(model, x, timesteps, cond)
         ab_all = self.alpha_bar.to(device)
-        for i, t in enumerate(timesteps):
+        for t in timesteps:
             tt = torch.full((shape[0],), t, device=device, dtype=torch.long)
             eps = model(x, tt, cond).float()
             ab = ab_all[t].float()
-            if sampler == "ddim":
-                t_prev = timesteps[i + 1] if i + 1 < len(timesteps) else -1
-                ab_prev = ab_all[t_prev].float() if t_prev >= 0 else torch.tensor(1.0, device=device)
-                x = self.ddim_step(x, eps, ab, ab_prev)
-            else:                           # DDPM posterior mean + noise
-                x0 = self._x0(x, eps, ab)
-                ab_prev = ab_all[t - 1].float() if t > 0 else torch.tensor(1.0, device=device)
-                beta = self.betas[t].float().to(device)
-                alpha = 1 - beta
-                mean = (ab_prev.sqrt() * beta / (1 - ab)) * x0 + \
-                    (alpha.sqrt() * (1 - ab_prev) / (1 - ab)) * x
-                if t > 0:
-                    var = beta * (1 - ab_prev) / (1 - ab)
-                    z = torch.randn(shape, generator=generator, device="cpu").to(device)
-                    x = mean + var.clamp(min=1e-20).sqrt() * z
-                else:
-                    x = mean
+            # DDPM posterior mean + noise
+            x0 = self._x0(x, eps, ab)
+            ab_prev = ab_all[t - 1].float() if t > 0 else torch.tensor(1.0, device=device)
+            beta = self.betas[t].float().to(device)
+            alpha = 1 - beta
+            mean = (ab_prev.sqrt() * beta / (1 - ab)) * x0 + \
+                (alpha.sqrt() * (1 - ab_prev) / (1 - ab)) * x
+            if t > 0:
+                var = beta * (1 - ab_prev) / (1 - ab)
+                z = torch.randn(shape, generator=generator, device="cpu").to(device)
+                x = mean + var.clamp(min=1e-20).sqrt() * z
+            else:
+                x = mean
         return x
 
     @torch.no_grad()
@@ -95,16 +93,21 @@ class NoiseSchedule:
         mode of a chunk that lies near the data (a consistency net's one-pass sample) and
         gives it the noise net's own detail."""
         z = torch.randn(x0.shape, generator=generator, device="cpu").to(x0.device)
-        ab_all = self.alpha_bar.to(x0.device).float()
-        x = ab_all[t].sqrt() * x0 + (1 - ab_all[t]).sqrt() * z
-        timesteps = [int(round(t * (1 - k / steps))) for k in range(steps)]
-        for i, step in enumerate(timesteps):
-            tt = torch.full((x0.shape[0],), step, device=x0.device, dtype=torch.long)
+        ab = self.alpha_bar.to(x0.device)[t].float()
+        x = ab.sqrt() * x0 + (1 - ab).sqrt() * z
+        return self._ddim(model, x, [int(round(t * (1 - k / steps))) for k in range(steps)], cond)
+
+    def _ddim(self, model, x, timesteps: list[int], cond) -> torch.Tensor:
+        """Deterministic DDIM from x at timesteps[0] through the rest into t = 0 (the last
+        step lands on the clipped x0 estimate)."""
+        ab_all = self.alpha_bar.to(x.device)
+        one = torch.tensor(1.0, device=x.device)
+        for i, t in enumerate(timesteps):
+            tt = torch.full((x.shape[0],), t, device=x.device, dtype=torch.long)
             eps = model(x, tt, cond).float()
-            ab_prev = ab_all[timesteps[i + 1]] if i + 1 < len(timesteps) else None
-            if ab_prev is None:
-                return self._x0(x, eps, ab_all[step])
-            x = self.ddim_step(x, eps, ab_all[step], ab_prev)
+            ab_prev = ab_all[timesteps[i + 1]].float() if i + 1 < len(timesteps) else one
+            x = self.ddim_step(x, eps, ab_all[t].float(), ab_prev)
+        return x
 
     def consistency_x0(self, model, x, t: torch.Tensor, cond) -> torch.Tensor:
         """A consistency net's clean chunk from x at steps t (B,): its output read as the
