@@ -3,9 +3,11 @@
 # policies: "name=spec" (sculpt_policy/registry.py). A diffusion checkpoint takes its sampler
 # per policy without editing its config.json: "name=DIR?sampler=ddpm" (all train steps, the
 # paper's DDPM-100), "name=DIR?sampler=ddim&steps=K" (1 <= K <= train steps), "&consensus=K"
-# (K chunks in one batch, the densest executed); without options, config.json's (compact:
-# DDPM-100, consensus 8). Unknown options, a sampler other than ddpm/ddim, steps with ddpm
-# other than the train steps, or options on a baseline stop the node with the reason.
+# (K chunks in one batch, the densest executed); without options, config.json's (compact: one
+# consistency pass x 16, refined by two teacher passes, its stops checked by DDIM-8 x 8; the
+# paper's DDPM-100 x 8: "DIR?sampler=ddpm&consensus=8&resample=each"). Unknown options, a
+# sampler other than ddpm/ddim/consistency, steps with ddpm other than the train steps, or
+# options on a baseline stop the node with the reason.
 # An ACT checkpoint: "?latent=prior" (style latent from its prior; "&consensus=K" picks among K)
 # and any checkpoint "?ensemble=M" (ACT's temporal ensembling: one grasp a call). "heuristic"
 # picks its radial or linear mode by the goal.

@@ -384,14 +384,15 @@ def test_consensus_is_the_checkpoints_default_and_a_spec_overrides_it(tmp_path):
         with pytest.raises(PolicyConfigError,
                            match="policy.consensus: (must be >= 1|expected an integer)"):
             config_from_dict(dict(TINY, consensus=bad))
-    # The shipped multi-goal checkpoint runs what sculpt-train writes from compact.yaml; its
-    # fast option (README) is the distilled net's one pass x 16, refined by the teacher.
-    shipped = load_config("policy/compact.yaml")["policy"]["consensus"]
-    assert shipped == 8
-    assert make_predictor("models/compact").consensus == shipped
-    fast = "sampler=consistency&steps=1&consensus=16&resample=once&refine=10&refine_steps=2"
-    assert make_predictor(f"models/compact?{fast}").sampling == Sampling(
-        "consistency", 1, 16, resample="once", refine=10, refine_steps=2)
+    # The shipped multi-goal checkpoint: its teacher trained as compact.yaml says (DDPM-100 x 8,
+    # still a spec away), its default the distilled net's one pass x 16, refined by the teacher
+    # and its stops checked by DDIM-8 x 8 (README).
+    assert load_config("policy/compact.yaml")["policy"]["consensus"] == 8
+    assert make_predictor("models/compact").sampling == Sampling(
+        "consistency", 1, 16, resample="once", refine=10, refine_steps=2, check_stop=8,
+        check_steps=8)
+    assert make_predictor("models/compact?sampler=ddpm&consensus=8&resample=each").sampling \
+        == Sampling("ddpm", 100, 8)
 
 
 # --- sculpt-train with both options, a few real steps -------------------------------------
@@ -621,7 +622,7 @@ def test_distilled_consistency_net_answers_in_one_pass_and_keeps_its_teacher(tmp
     for key, value in kept.noise_net.state_dict().items():
         assert torch.equal(distilled.noise_net.state_dict()[key], value), key
     assert meta["distill"]["teacher"] == str(teacher)
-    # As models/compact ships one: the teacher's default kept, the net on request, fp16.
+    # As models/compact was distilled: the teacher's default kept, the net on request, fp16.
     fast = distill(teacher, tmp_path / "data", tmp_path / "kept", steps=2, batch=8, skip=5,
                    t_max=15, draws=2, pairs_count=8, teacher_steps=4, progress=False,
                    fp16=True, keep_teacher_default=True)
@@ -643,14 +644,41 @@ def test_distilled_consistency_net_answers_in_one_pass_and_keeps_its_teacher(tmp
     # only, so steps=1&consensus=1 stays one pass.
     default_refined = distill(teacher, tmp_path / "data", tmp_path / "refined", steps=2,
                               batch=8, skip=5, t_max=15, sampler_steps=1, consensus=3,
-                              draws=2, pairs_count=8, teacher_steps=4, progress=False, refine=2)
+                              draws=2, pairs_count=8, teacher_steps=4, progress=False, refine=2,
+                              check_stop=2, check_steps=3)
     assert default_refined["steps"] == 2
-    assert passes(str(tmp_path / "refined"))[1] == {"consistency": 1, "noise": 1}
+    assert make_predictor(str(tmp_path / "refined")).sampling == Sampling(
+        "consistency", 1, 3, refine=2, refine_steps=1, check_stop=2, check_steps=3)
+    assert passes(f"{tmp_path / 'refined'}?check_stop=0")[1] == {"consistency": 1, "noise": 1}
     assert passes(f"{tmp_path / 'refined'}?steps=1&consensus=1")[1] == \
         {"consistency": 1, "noise": 0}
     assert passes(f"{out}?steps=1&consensus=2&refine=6&refine_steps=3")[1] == \
         {"consistency": 1, "noise": 3}
+    # check_stop=K: a chunk that stops is answered by DDPM x K (same seed); one that goes on
+    # is the fast sampler's own. The consistency net's stop-flag bias decides which it is.
+    checked = make_predictor(f"{out}?steps=1&consensus=3&resample=once&check_stop=2")
+    assert checked.sampler_name == "consistency-1 stop checked by ddpm x2"
+    state = np.random.default_rng(4).normal(0, 0.01, (300, 3)) + [0.63, 0.0, 0.13]
+    fast_sampler = checked.with_sampling(steps=1, consensus=3, resample="once")
+    by_ddim = checked.with_sampling(steps=1, consensus=3, resample="once", check_stop=2,
+                                    check_steps=3)
+    assert by_ddim.sampler_name == "consistency-1 stop checked by ddim-3 x2"
+    teachers = {checked: checked.with_sampling(sampler="ddpm", consensus=2, resample="each"),
+                by_ddim: checked.with_sampling(sampler="ddim", steps=3, consensus=2,
+                                               resample="each")}
+    teacher_chunks = {p: t.predict(state, state, None, seed=5).chunk for p, t in teachers.items()}
+    assert not np.array_equal(*teacher_chunks.values())
+    for bias, stops in ((100.0, False), (-100.0, True)):      # v = +100: x0's flag clipped -1
+        with torch.no_grad():
+            checked.policy.consistency_net.final[1].bias[5] = bias
+        own = fast_sampler.predict(state, state, None, seed=5)
+        assert own.done == stops
+        for predictor, chunk in teacher_chunks.items():
+            answer = predictor.predict(state, state, None, seed=5)
+            assert np.array_equal(answer.chunk, chunk if stops else own.chunk)
     for option, message in {"refine=20": "refine must be a diffusion step 0 .. 19",
+                            "check_stop=x": "check_stop must be a consensus >= 0",
+                            "check_stop=2&check_steps=21": r"check_steps must be 0 \(DDPM\) .. 20",
                             "refine=2&refine_steps=3": r"refine_steps must be 1 \.\. refine",
                             "refine_steps=0": "refine_steps must be a whole number",
                             "refine=-1": "refine must be a diffusion step >= 0",
@@ -662,6 +690,8 @@ def test_distilled_consistency_net_answers_in_one_pass_and_keeps_its_teacher(tmp
                                                               official_normalizer()))
     with pytest.raises(ValueError, match="refine applies to diffusion checkpoints"):
         make_predictor(f"{act_path}?refine=3")
+    with pytest.raises(ValueError, match="check_stop applies to diffusion checkpoints"):
+        make_predictor(f"{act_path}?check_stop=8")
     with pytest.raises(PolicyConfigError, match="policy.refine: below train_steps"):
         config_from_dict({**TINY, "refine": 20})
     from safetensors import safe_open

@@ -11,8 +11,10 @@ policy:
   step_embed_dim: 64
   train_steps: 100
   # DDPM-100, the paper's sampler (DDIM-10's chunks follow their initial noise more than the
-  # goal: docs/eval/levers.md). The fast one is the consistency net sculpt-distill adds
-  # (README): models/compact?sampler=consistency&steps=1&consensus=16&resample=once.
+  # goal: docs/eval/levers.md): what the teacher samples with. The shipped models/compact
+  # answers by the consistency net sculpt-distill adds, refined and its stops checked by this
+  # net (README, "compact's default"); this sampler stays a spec away:
+  # models/compact?sampler=ddpm&consensus=8&resample=each.
   sampler: ddpm
   inference_steps: 10     # for sampler ddim only
   # 8 chunks sampled in one batch, the one in the densest mode executed: X's demonstrations

@@ -3,13 +3,13 @@
     sculpt-bench-policy [--runs 30] [--reference-runs 30] [--no-service] [--no-train]
 
 - inference per answer (resample + encode state and goal + denoise), p50/p90: compact at its
-  default (DDPM-100, consensus=8: 8 chunks in one batch), one sample and DDIM-10, paper at
-  its DDIM-8, and in the same run the reference path (paper preset, 100 DDPM steps, fp32);
-  the ratio paper-DDIM vs reference;
+  default (config.json's sampler and consensus: K chunks in one batch) and with one sample,
+  paper at its DDIM-8, and in the same run the reference path (paper preset, 100 DDPM steps,
+  fp32); the ratio paper-DDIM vs reference;
 - through the ROS service from a client process, the server on one torch thread: compact's
-  default beside DDPM-100 x 8, DDIM-8 x 8, its distilled consistency net's one pass x 16 and
-  that pass refined by two noise-net passes (when it has one) and its single pass
-  (``?steps=1&consensus=1``), as ratios;
+  default beside DDPM-100 x 8 (the default before), DDIM-8 x 8 (what checks the default's
+  stops), its distilled consistency net's one pass x 16 unrefined (when it has one) and its
+  single pass (``?steps=1&consensus=1``), as ratios;
 - training throughput (samples/s) of both presets on this CPU.
 Weights: models/compact if present, else random (timing does not depend on them).
 """
@@ -82,6 +82,12 @@ def train_throughput(preset: str, batch: int, steps: int = 3) -> float:
     return batch / float(np.median(times)), float(np.median(times))
 
 
+# Untimed calls of each policy before any is timed. The timed calls then take the policies in
+# turn, call by call: timed one policy after another, the first one timed answered 1.3-1.4x
+# slower than the same spec timed later in the same server (not in process; not traced).
+SERVICE_WARMUP = 3
+
+
 def service_latency(served: dict[str, str], runs: int, threads: int = 1
                     ) -> dict[str, tuple[list[float], list[float]]]:
     """policy_server in its own process (``torch_threads`` = threads) serving ``served``
@@ -114,21 +120,27 @@ def service_latency(served: dict[str, str], runs: int, threads: int = 1
         frame = load_cell().base_frame
         req.state = arrays_to_cloud(state, frame, 1)
         req.goal = arrays_to_cloud(goal, frame, 1)
-        figures = {}
+
+        def call(seed: int):
+            req.seed = seed
+            t0 = time.perf_counter()
+            fut = client.call_async(req)
+            while not fut.done():
+                rclpy.spin_once(node, timeout_sec=0.001)
+            assert fut.result().success, fut.result().message
+            return time.perf_counter() - t0, fut.result().inference_time
+
         for name in served:
             req.policy = name
-            times, inference = [], []
-            for i in range(runs + 1):
-                req.seed = i + 1
-                t0 = time.perf_counter()
-                fut = client.call_async(req)
-                while not fut.done():
-                    rclpy.spin_once(node, timeout_sec=0.001)
-                assert fut.result().success, fut.result().message
-                if i:                 # the first call of each warms it up
-                    times.append(time.perf_counter() - t0)
-                    inference.append(fut.result().inference_time)
-            figures[name] = (times, inference)
+            for i in range(SERVICE_WARMUP):
+                call(i + 1)
+        figures = {name: ([], []) for name in served}
+        for i in range(runs):
+            for name, (times, inference) in figures.items():
+                req.policy = name
+                round_trip, inside = call(i + 1)
+                times.append(round_trip)
+                inference.append(inside)
         node.destroy_node()
         rclpy.try_shutdown()
         return figures
@@ -138,27 +150,26 @@ def service_latency(served: dict[str, str], runs: int, threads: int = 1
 
 
 def service_comparison(checkpoint: Path, runs: int) -> None:
-    """The checkpoint's default beside DDPM-100 x 8 (the paper's sampler with consensus), DDIM-8
-    x 8, the consistency net's one pass x 16, unrefined and refined (a distilled checkpoint),
-    and its single pass
-    (``steps=1&consensus=1``), through the service on one torch thread."""
+    """The checkpoint's default beside DDPM-100 x 8 (the paper's sampler with consensus),
+    DDIM-8 x 8, the consistency net's one pass x 16 unrefined (a distilled checkpoint) and its
+    single pass (``steps=1&consensus=1``), through the service on one torch thread. The
+    synthetic clouds are no finished shape: a default that checks its stops answers them
+    without the check, which costs what its sampler's row does."""
     default = CheckpointPredictor(checkpoint)
     served = {"default": str(checkpoint),
-              # the paper's sampler with consensus as it was the default: K resamplings
+              # the paper's sampler with consensus, compact's default before: K resamplings
               "ddpm-100 x8": f"{checkpoint}?sampler=ddpm&consensus=8&resample=each",
               # the few-step DDIM nearest DDPM-100's closed-loop CD (levers.md)
               "ddim-8 x8": f"{checkpoint}?sampler=ddim&steps=8&consensus=8&resample=each",
               "single pass": f"{checkpoint}?steps=1&consensus=1"}
     if default.policy.cfg.consistency:
-        fast = f"{checkpoint}?sampler=consistency&steps=1&consensus=16&resample=once"
-        served["consistency-1 x16"] = fast
-        # the fast option (README): the executed chunk refined by two teacher passes
-        served["consistency-1 x16 refined"] = f"{fast}&refine=10&refine_steps=2"
+        served["consistency-1 x16"] = \
+            f"{checkpoint}?sampler=consistency&steps=1&consensus=16&resample=once"
     figures = service_latency(served, runs, threads=1)
     single = np.median(figures["single pass"][0])
     name = default.sampling
     for key, (times, inside) in figures.items():
-        label = f"default ({name.name} x{name.consensus})" if key == "default" else key
+        label = f"default ({name.name}, x{name.consensus})" if key == "default" else key
         print(f"{checkpoint.name} via /sculpt/predict_grasps, 1 torch thread, {label:28s}: "
               f"{stats(times)}; {np.median(times) / single:5.1f}x the single pass; in the "
               f"server {np.median(inside) * 1e3:.1f} ms")

@@ -12,6 +12,11 @@ is the in-between sample (measured worse than one sample: docs/eval/levers.md).
 mode (densest_mode) instead; ``densest`` (default) executes the chunk itself. ``refine=T``
 (diffusion) then re-noises the executed chunk to step T and denoises it with ``refine_steps``
 DDIM passes of the noise net (NoiseSchedule.refine).
+``check_stop=K`` (diffusion): a chunk that stops is sampled again by DDPM over every train step
+(``check_steps=S``: S DDIM steps) with consensus K, each chunk its own resampling, and that
+answer is returned. A few-step sampler's one-pass map can call a shape done that the full chain
+goes on sculpting (docs/eval/levers.md); the stop comes once an episode (again each time the
+check goes on), so the slower sampler runs for those answers alone.
 """
 from __future__ import annotations
 
@@ -48,20 +53,22 @@ class CheckpointPredictor:
                  steps: int | None = None, bf16: bool = False, consensus: int | None = None,
                  pick: str = "densest", latent: str | None = None,
                  resample: str | None = None, refine: int | None = None,
-                 refine_steps: int | None = None):
+                 refine_steps: int | None = None, check_stop: int | None = None,
+                 check_steps: int | None = None):
         self.policy, self.meta = load_checkpoint(checkpoint, device)
         cfg = self.policy.cfg
         self.name = f"{cfg.kind}:{cfg.name}"
         self.device = torch.device(device)
         self.sampling = cfg.sampling(sampler, steps, consensus, pick, latent, resample, refine,
-                                     refine_steps, where=str(checkpoint))
+                                     refine_steps, check_stop, check_steps,
+                                     where=str(checkpoint))
         self.bf16 = bf16
         self.num_points = cfg.num_points
 
     def with_sampling(self, **overrides) -> "CheckpointPredictor":
         """This checkpoint sampling otherwise (``sampler``, ``steps``, ``consensus``, ``pick``,
-        ``latent``, ``resample``, ``refine``, ``refine_steps`` over its config's; the loaded
-        model shared, the options validated)."""
+        ``latent``, ``resample``, ``refine``, ``refine_steps``, ``check_stop``, ``check_steps``
+        over its config's; the loaded model shared, the options validated)."""
         other = copy.copy(self)
         other.sampling = self.policy.cfg.sampling(**overrides, where=self.name)
         return other
@@ -107,4 +114,10 @@ class CheckpointPredictor:
         chunk = self.policy.normalizer.denormalize(best.float().cpu().numpy().astype(np.float64))
         chunk[:, 5] = best[:, 5].float().cpu().numpy()
         grasps, done = split_chunk(chunk)
+        if done and self.sampling.check_stop:
+            steps = self.sampling.check_steps
+            full = self.with_sampling(sampler="ddim" if steps else "ddpm", steps=steps or None,
+                                      consensus=self.sampling.check_stop,
+                                      resample="each").predict(state, goal, previous, seed)
+            return Prediction(full.grasps, full.done, full.chunk, time.perf_counter() - t0)
         return Prediction(grasps, done, chunk, time.perf_counter() - t0)

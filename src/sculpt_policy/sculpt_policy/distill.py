@@ -98,7 +98,7 @@ def distill(teacher_dir: Path, data: Path, out: Path, steps: int = 3000, batch: 
             init_from: Path | None = None, progress: bool = True,
             resample: str | None = None, fp16: bool = False,
             keep_teacher_default: bool = False, refine: int = 0,
-            refine_steps: int = 1) -> dict:
+            refine_steps: int = 1, check_stop: int = 0, check_steps: int = 0) -> dict:
     teacher, meta = load_checkpoint(teacher_dir)
     cfg = teacher.cfg
     if cfg.kind != "diffusion":
@@ -110,7 +110,7 @@ def distill(teacher_dir: Path, data: Path, out: Path, steps: int = 3000, batch: 
             student_cfg, sampler="consistency", inference_steps=sampler_steps,
             consensus=consensus or cfg.consensus,
             consensus_resample=resample or cfg.consensus_resample, refine=refine,
-            refine_steps=refine_steps)
+            refine_steps=refine_steps, check_stop=check_stop, check_steps=check_steps)
     student_cfg.check("policy")
     policy = build_policy(student_cfg, teacher.normalizer)
     missing = policy.load_state_dict(teacher.state_dict(), strict=False).missing_keys
@@ -212,6 +212,11 @@ def main(argv=None) -> None:
                              "and denoised by the teacher (0: none)")
     parser.add_argument("--refine-steps", type=int, default=1,
                         help="its default refine_steps: the teacher's DDIM passes of refine")
+    parser.add_argument("--check-stop", type=int, default=0,
+                        help="its default check_stop: a chunk that stops sampled again by the "
+                             "teacher with this consensus (0: not checked)")
+    parser.add_argument("--check-steps", type=int, default=0,
+                        help="its default check_steps: that check's DDIM steps (0: DDPM)")
     parser.add_argument("--keep-teacher-default", action="store_true",
                         help="sample as the teacher by default (the net: ?sampler=consistency)")
     parser.add_argument("--draws", type=int, default=16,
@@ -231,7 +236,8 @@ def main(argv=None) -> None:
                       args.consensus, args.seed, args.draws, args.pairs, args.teacher_steps,
                       args.init_from, resample=args.resample, fp16=args.fp16,
                       keep_teacher_default=args.keep_teacher_default, refine=args.refine,
-                      refine_steps=args.refine_steps)
+                      refine_steps=args.refine_steps, check_stop=args.check_stop,
+                      check_steps=args.check_steps)
     print(f"wrote {args.out}: final loss {summary['final_loss']:.5f} after {summary['steps']} "
           f"steps ({summary['seconds'] / 60:.1f} min)")
 

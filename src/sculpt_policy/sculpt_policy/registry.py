@@ -23,6 +23,11 @@
                           the executed chunk re-noised to diffusion step T and denoised by N
                           DDIM passes of the noise net (default 1; after a consistency pass:
                           the noise net's detail on the consistency net's mode)
+  <checkpoint dir>?check_stop=K[&check_steps=S]
+                          a chunk that stops is sampled again with consensus K by the noise
+                          net, DDPM over every train step (or S DDIM steps), and that answer
+                          executed: a fast sampler's stop decided by the teacher (0: not
+                          checked; default: config.json's)
   <act checkpoint>?latent=prior[&consensus=K]
                           ACT's style latent drawn from its prior (default zero, the paper's);
                           with consensus, K styles decoded and the densest executed
@@ -39,7 +44,7 @@ from sculpt_core.paths import model_path
 
 
 SPEC_OPTIONS = ("sampler", "steps", "consensus", "pick", "latent", "resample", "refine",
-                "refine_steps", "ensemble")
+                "refine_steps", "check_stop", "check_steps", "ensemble")
 
 
 def split_spec_options(spec: str) -> tuple[str, dict]:
@@ -61,9 +66,10 @@ def split_spec_options(spec: str) -> tuple[str, dict]:
                 raise ValueError(f"policy {spec!r}: {key} must be a whole number >= 1, "
                                  f"got {value!r}")
             options[key] = int(value)
-        elif key == "refine":
+        elif key in ("refine", "check_stop", "check_steps"):
             if not value.isdigit():
-                raise ValueError(f"policy {spec!r}: refine must be a diffusion step >= 0, "
+                what = "a consensus" if key == "check_stop" else "a diffusion step"
+                raise ValueError(f"policy {spec!r}: {key} must be {what} >= 0, "
                                  f"got {value!r}")
             options[key] = int(value)
         elif key == "ensemble":

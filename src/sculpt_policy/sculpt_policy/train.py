@@ -280,7 +280,8 @@ def train(cfg: dict | Preset, data_dir, out_dir, device="auto", resume=False, pr
 # Fields that change only how a policy samples, not what its weights mean; a distilled
 # consistency net (sculpt-distill) is not fine-tuned: its weights are left out.
 _SAMPLING_FIELDS = ("name", "sampler", "inference_steps", "consensus", "consensus_resample",
-                    "refine", "refine_steps", "consistency", "consistency_t_max")
+                    "refine", "refine_steps", "check_stop", "check_steps", "consistency",
+                    "consistency_t_max")
 
 
 def read_init_checkpoint(path, pcfg: PolicyConfig) -> tuple[dict, MinMaxNormalizer, dict]:

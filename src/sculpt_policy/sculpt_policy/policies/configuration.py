@@ -37,13 +37,18 @@ class Sampling:
     resample: str = "each"           # consensus: clouds resampled (and encoded) per chunk or once
     refine: int = 0                  # diffusion: the executed chunk re-noised to this step and
     refine_steps: int = 1            # denoised by this many noise-net passes (0: none)
+    check_stop: int = 0              # diffusion: a chunk that stops is sampled again with this
+    check_steps: int = 0             # consensus by check_steps DDIM steps (0: DDPM, every train
+                                     # step), and that answer is executed (check_stop 0: not)
 
     @property
     def name(self) -> str:
         if not self.sampler:
             return "deterministic"
         refined = f" refine-{self.refine}/{self.refine_steps}" if self.refine else ""
-        return f"{self.sampler}-{self.steps}{refined}"
+        check = f"ddim-{self.check_steps}" if self.check_steps else "ddpm"
+        checked = f" stop checked by {check} x{self.check_stop}" if self.check_stop else ""
+        return f"{self.sampler}-{self.steps}{refined}{checked}"
 
 
 @dataclass(frozen=True)
@@ -80,12 +85,14 @@ class PolicyConfig:
                  consensus: int | None = None, pick: str = "densest",
                  latent: str | None = None, resample: str | None = None,
                  refine: int | None = None, refine_steps: int | None = None,
+                 check_stop: int | None = None, check_steps: int | None = None,
                  where: str = "policy") -> Sampling:
         """The inference options with a spec's overrides, validated against this model
         (PolicyConfigError naming ``where``). A kind that decodes one chunk deterministically
         takes none."""
         _no_latent(latent, self.kind, where)
         _no_refine(refine, refine_steps, self.kind, where)
+        _no_check_stop(check_stop, check_steps, self.kind, where)
         _check_resample(resample, where)
         if sampler is not None or steps not in (None, 1):      # steps=1: its one pass
             raise PolicyConfigError(f"{where}: the {self.kind} policy has no sampler "
@@ -114,6 +121,12 @@ def _no_refine(refine, refine_steps, kind: str, where: str) -> None:
     if refine not in (None, 0) or refine_steps is not None:
         raise PolicyConfigError(f"{where}: refine applies to diffusion checkpoints (the {kind} "
                                 "policy has no noise net)")
+
+
+def _no_check_stop(check_stop, check_steps, kind: str, where: str) -> None:
+    if check_stop not in (None, 0) or check_steps is not None:
+        raise PolicyConfigError(f"{where}: check_stop applies to diffusion checkpoints (the "
+                                f"{kind} policy has no DDPM sampler)")
 
 
 def _no_latent(latent, kind: str, where: str) -> None:

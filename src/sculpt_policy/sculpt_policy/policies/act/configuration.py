@@ -7,7 +7,8 @@ from dataclasses import dataclass
 from sculpt_core.schema import setting
 
 from ..configuration import (LATENTS, PolicyConfig, PolicyConfigError, Sampling,
-                             _check_consensus, _check_pick, _check_resample, _no_refine)
+                             _check_consensus, _check_pick, _check_resample, _no_check_stop,
+                             _no_refine)
 
 CVAE_INPUTS = ("actions", "observation")
 
@@ -30,11 +31,13 @@ class ACTConfig(PolicyConfig):
                  consensus: int | None = None, pick: str = "densest",
                  latent: str | None = None, resample: str | None = None,
                  refine: int | None = None, refine_steps: int | None = None,
+                 check_stop: int | None = None, check_steps: int | None = None,
                  where: str = "policy") -> Sampling:
         """One deterministic decode with z = 0 (the paper's ACT), or ``latent=prior``: z drawn
         from the CVAE's prior N(0, I), one per chunk, so ``consensus=K`` decodes K styles and
         executes the densest (as the diffusion policy picks among its samples)."""
         _no_refine(refine, refine_steps, self.kind, where)
+        _no_check_stop(check_stop, check_steps, self.kind, where)
         if sampler is not None or steps not in (None, 1):      # steps=1: its one pass
             raise PolicyConfigError(f"{where}: the act policy has no sampler (sampler/steps "
                                     "apply to diffusion checkpoints)")

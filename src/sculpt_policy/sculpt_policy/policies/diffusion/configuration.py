@@ -44,6 +44,12 @@ class DiffusionConfig(PolicyConfig):
         "sampler and steps, a spec that sets sampler or steps refines only with its own "
         "refine=T"))
     refine_steps: int = setting(1, minimum=1, description="noise-net passes of refine")
+    check_stop: int = setting(0, minimum=0, description=(
+        "a chunk that stops (the done token) is sampled again with this consensus by the "
+        "noise net (check_steps) and that answer executed (0: not checked); applies to the "
+        "default sampler and steps, as refine does"))
+    check_steps: int = setting(0, minimum=0, description=(
+        "check_stop's DDIM steps (0: DDPM over every train step)"))
 
     def check(self, key: str) -> None:
         if self.inference_steps > self.train_steps:
@@ -58,6 +64,9 @@ class DiffusionConfig(PolicyConfig):
         if self.refine >= self.train_steps:
             raise PolicyConfigError(f"{key}.refine: below train_steps ({self.train_steps}), "
                                     f"got {self.refine}")
+        if self.check_steps > self.train_steps:
+            raise PolicyConfigError(f"{key}.check_steps: at most train_steps "
+                                    f"({self.train_steps}), got {self.check_steps}")
         if self.refine_steps > max(1, self.refine):
             raise PolicyConfigError(f"{key}.refine_steps: at most refine ({self.refine}), got "
                                     f"{self.refine_steps}")
@@ -66,6 +75,7 @@ class DiffusionConfig(PolicyConfig):
                  consensus: int | None = None, pick: str = "densest",
                  latent: str | None = None, resample: str | None = None,
                  refine: int | None = None, refine_steps: int | None = None,
+                 check_stop: int | None = None, check_steps: int | None = None,
                  where: str = "policy") -> Sampling:
         _no_latent(latent, self.kind, where)
         own = sampler is None and steps is None     # the config's refine: its sampler's
@@ -81,6 +91,19 @@ class DiffusionConfig(PolicyConfig):
                 or not 1 <= refine_steps <= max(1, refine):
             raise PolicyConfigError(f"{where}: refine_steps must be 1 .. refine ({refine}), "
                                     f"got {refine_steps!r}")
+        if check_stop is None:
+            check_stop = self.check_stop if own else 0
+        elif isinstance(check_stop, bool) or not isinstance(check_stop, int) or check_stop < 0:
+            raise PolicyConfigError(f"{where}: check_stop must be a consensus >= 0 (0: not "
+                                    f"checked), got {check_stop!r}")
+        if check_steps is None:
+            check_steps = self.check_steps if own else 0
+        elif isinstance(check_steps, bool) or not isinstance(check_steps, int) \
+                or not 0 <= check_steps <= self.train_steps:
+            raise PolicyConfigError(f"{where}: check_steps must be 0 (DDPM) .. "
+                                    f"{self.train_steps}, got {check_steps!r}")
+        if check_steps == self.train_steps:
+            check_steps = 0                 # every step: DDPM's chain
         if sampler is not None and sampler not in SAMPLERS:
             raise PolicyConfigError(f"{where}: sampler must be one of {SAMPLERS}, got "
                                     f"{sampler!r}")
@@ -105,4 +128,5 @@ class DiffusionConfig(PolicyConfig):
         k = self.consensus if consensus is None else _check_consensus(consensus, where)
         return Sampling(effective, run, k, _check_pick(pick, where),
                         resample=_check_resample(resample, where, self.consensus_resample),
-                        refine=refine, refine_steps=refine_steps)
+                        refine=refine, refine_steps=refine_steps, check_stop=check_stop,
+                        check_steps=check_steps if check_stop else 0)
