@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from action_msgs.msg import GoalStatus
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, example, given, settings, strategies as st
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import PointCloud2, PointField
 from sculpt_msgs.action import ExecuteGrasp, Sculpt
@@ -215,9 +215,14 @@ def test_gripper_driver_fuzzed_goals_refused_with_the_limit_then_executes(launch
                        st.tuples(*near),                        # around the limits, both sides
                        st.tuples(*inside))                      # valid
     counts = {"executed": 0, "refused": 0}
+    centre = tuple(sum(pair) / 2 for pair in
+                   (limits.x, limits.y, limits.z, limits.yaw, limits.width))
+    below_x = (limits.x[0] - 0.01, *centre[1:])
 
     @NODE_EXAMPLES
     @given(grasps, st.one_of(anything, st.floats(-0.5, 1.5), st.floats(0.1, 1.0)))
+    @example(centre, 0.5)                 # both sides every run, whatever the draws give
+    @example(below_x, 0.5)
     def fuzz(grasp, speed):
         goal = ExecuteGrasp.Goal(grasp=raw_grasp(grasp), speed_scale=float(speed))
         handle, res = ros_client.run_action(client, goal, timeout=60)
