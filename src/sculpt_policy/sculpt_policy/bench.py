@@ -83,7 +83,7 @@ def train_throughput(preset: str, batch: int, steps: int = 3) -> float:
 
 
 # Untimed calls of each policy before any is timed. The timed calls then take the policies in
-# turn, call by call: timed one policy after another, the first one timed answered 1.3-1.4x
+# turn, call by call: timed one policy after another, the first one timed answered 1.2-1.5x
 # slower than the same spec timed later in the same server (not in process; not traced).
 SERVICE_WARMUP = 3
 
