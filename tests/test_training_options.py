@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from sculpt_policy.checkpoint import load_checkpoint, save_checkpoint
-from sculpt_policy.checkpoint_predictor import densest_index, densest_mode
+from sculpt_policy.checkpoint_predictor import densest_mode
 from sculpt_policy.conditioning import normalise_previous
 from sculpt_core.conventions import hand_rotation, yaw_difference, yaw_from_hand_rotation
 from sculpt_core.demo_files import Demo, write_demo
@@ -298,7 +298,7 @@ def test_consensus_executes_the_chunk_in_the_densest_mode_of_k_samples(tmp_path)
     # Two modes of three samples and one sample between them: a mode, not the medoid.
     modes = torch.tensor([[0.0], [0.01], [0.02], [0.5], [0.98], [0.99], [1.0]])[:, None, :]
     assert int(torch.cdist(modes[:, 0], modes[:, 0]).sum(1).argmin()) == 3   # the medoid
-    assert densest_index(modes) in (1, 5)
+    assert int(densest_mode(modes)[0]) in (1, 5)
     assert sorted(densest_mode(modes).tolist()) in ([0, 1, 2], [4, 5, 6])
     # pick=mode_mean: the mean of the densest chunk and its two nearest, same batch.
     averaged = make_predictor(f"{path}?consensus=5&steps=3&pick=mode_mean")

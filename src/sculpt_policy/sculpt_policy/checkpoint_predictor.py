@@ -44,10 +44,6 @@ def densest_mode(chunks: torch.Tensor) -> torch.Tensor:
     return torch.cat([order[best, :1], order[best, 1:neighbours + 1][keep]])
 
 
-def densest_index(chunks: torch.Tensor) -> int:
-    return int(densest_mode(chunks)[0])
-
-
 class CheckpointPredictor:
     def __init__(self, checkpoint, device="cpu", sampler: str | None = None,
                  steps: int | None = None, bf16: bool = False, consensus: int | None = None,
